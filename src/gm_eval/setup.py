@@ -1,0 +1,28 @@
+from setuptools import find_packages, setup
+
+PACKAGE = "gm_eval"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+    ],
+    include_package_data=True,
+    package_data={PACKAGE: ["**/*.pt", "**/*.json", "**/*.yaml", "**/*.md"]},
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="gm maintainers",
+    maintainer_email="maintainers@gm-project.org",
+    description="Metrics, evaluator node, PFST-style bag generator, graph runner, benchmarks.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            'gm-player = gm_eval.player:main',
+            'gm-recorder = gm_eval.recorder:main',
+            'gm-graph = gm_eval.graph:main'
+        ],
+    },
+)

@@ -1,0 +1,26 @@
+from setuptools import find_packages, setup
+
+PACKAGE = "gm_odometry"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+    ],
+    include_package_data=True,
+    package_data={PACKAGE: ["**/*.pt", "**/*.json", "**/*.yaml", "**/*.md"]},
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="gm maintainers",
+    maintainer_email="maintainers@gm-project.org",
+    description="SIFT + biased RANSAC visual odometry node.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            
+        ],
+    },
+)
