@@ -20,7 +20,10 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            
+            "gm-bag = gm_detect.bag_cli:main",
+            "gm-pose-detector = gm_detect.pose_detector_node:main",
+            "gm-simulated-detector = gm_detect.simulated_detector_node:main",
+            "gm-video2bag = gm_detect.video2bag:main",
         ],
     },
 )

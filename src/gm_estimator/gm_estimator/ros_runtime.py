@@ -1,0 +1,95 @@
+"""Shared rclpy plumbing for gm's nodes: parameters with descriptions and ranges, and a main
+loop that shuts down cleanly on SIGINT and SIGTERM (so outputs are flushed and closed).
+
+Nodes stay thin: they declare parameters here, convert messages, and call the pure cores.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+from typing import Callable
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+
+def declare(node: Node, name: str, default, description: str, *, low=None, high=None,
+            read_only: bool = False):
+    """Declare a parameter with a description (and a numeric range) and return its value."""
+    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if low is not None or high is not None:
+        if isinstance(default, bool):
+            raise TypeError(f"{name}: a bool parameter has no range")
+        if isinstance(default, int):
+            desc.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=0)]
+        else:
+            desc.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high),
+                                                            step=0.0)]
+    if isinstance(default, (list, tuple)) and len(default) == 0:
+        # An empty list has no type of its own: declare a string array without a default.
+        node.declare_parameter(name, Parameter.Type.STRING_ARRAY, desc)
+        try:
+            return list(node.get_parameter(name).value)
+        except ParameterUninitializedException:
+            return []
+    node.declare_parameter(name, default, desc)
+    return node.get_parameter(name).value
+
+
+class _Terminated(Exception):
+    pass
+
+
+def run_node(make_node: Callable[[], Node], args=None, on_shutdown: Callable[[Node], None] | None = None,
+             done: Callable[[Node], bool] | None = None) -> int:
+    """Initialise rclpy, spin the node until SIGINT/SIGTERM (or `done(node)`), then shut down.
+
+    `on_shutdown(node)` always runs (also after a signal or an exception) before the node is
+    destroyed: that is where a node closes its files. Returns a process exit code.
+    """
+    rclpy.init(args=args if args is not None else sys.argv)
+
+    def _term(signum, frame):
+        raise _Terminated()
+
+    previous = signal.signal(signal.SIGTERM, _term)
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+            if done is not None and done(node):
+                break
+    except (KeyboardInterrupt, _Terminated, ExternalShutdownException):
+        pass
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if node is not None:
+            try:
+                if on_shutdown is not None:
+                    on_shutdown(node)
+            finally:
+                node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    return code
+
+
+def import_message(msgtype: str):
+    """rclpy message class from a type name such as 'sensor_msgs/msg/Image'."""
+    import importlib
+
+    try:
+        pkg, kind, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError):
+        raise LookupError(f"message type {msgtype!r} is not available in this ROS environment") from None
