@@ -20,7 +20,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            
+            "gm-data = gm_estimator.data.corpus:main",
         ],
     },
 )

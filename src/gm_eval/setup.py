@@ -22,7 +22,9 @@ setup(
         "console_scripts": [
             'gm-player = gm_eval.player:main',
             'gm-recorder = gm_eval.recorder:main',
-            'gm-graph = gm_eval.graph:main'
+            'gm-graph = gm_eval.graph:main',
+            'gm-synth = gm_eval.synth_cli:main',
+            'gm-run = gm_eval.run:main'
         ],
     },
 )

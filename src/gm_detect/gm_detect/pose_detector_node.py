@@ -1,0 +1,302 @@
+"""ROS 2 node ``gm-pose-detector``: images in, BlazePose 2D keypoints and local 3D pose out.
+
+Subscribes to a sensor_msgs/Image topic and a sensor_msgs/CompressedImage topic (either may
+be disabled with an empty name) and publishes, per processed image, one gm_msgs/Keypoints2D
+and one gm_msgs/LocalPose3D carrying the image's header (stamp and frame_id unchanged) and a
+``frame_index``.
+
+Modes (parameter ``mode``):
+
+* ``bag`` (default): reliable, keep-all QoS; every frame is processed, in arrival order, in
+  the subscription callback. A keep-all reliable reader makes the DDS writer wait instead of
+  overwriting unread frames, so no frame is lost however slow the detector is.
+* ``live``: sensor-data QoS (best effort, keep last); only the newest frame is kept: a frame
+  that arrives while the previous one still waits is dropped (``dropped_superseded``), and a
+  frame whose stamp is not newer than the last processed one, or older than ``max_latency_s``
+  by the node clock, is dropped as stale (``dropped_stale``). A worker thread runs the
+  detector so the executor never blocks on it.
+
+``frame_index`` (parameter ``frame_index_source``): ``arrival`` counts images in arrival order
+from 0 (in live mode dropped frames are counted too, so the index stays the stream position);
+``stamp`` uses ``round((stamp - first_stamp) * nominal_fps)``, robust to drops.
+
+If the same stamp arrives on both topics (a bag with raw and compressed copies) the second is
+ignored (``duplicates``). A frame without a person publishes ``person_detected = false``. An
+unknown encoding, a corrupt/truncated JPEG or a detector error is logged once per kind,
+counted, and the frame skipped; the node never dies of its input. Counters are published on
+``/diagnostics`` every ``stats_period_s`` and logged at shutdown.
+"""
+from __future__ import annotations
+
+import threading
+from collections import deque
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
+                       qos_profile_sensor_data)
+from sensor_msgs.msg import CompressedImage, Image
+
+from gm_msgs.msg import Keypoints2D, LocalPose3D
+
+from .image_codec import CorruptImage, UnsupportedEncoding, compressed_to_bgr, image_to_bgr
+from .messages import make_keypoints2d, make_local_pose3d
+from .node_util import ProblemCounter, declare
+
+NODE_NAME = "pose_detector"
+MODES = ("live", "bag")
+FRAME_INDEX_SOURCES = ("arrival", "stamp")
+# How many recent stamps to remember for raw/compressed de-duplication.
+_DEDUP_WINDOW = 64
+# Live mode: history depth of the sensor-data subscription (newest wins anyway).
+_LIVE_DEPTH = 2
+_NS = 1_000_000_000
+
+
+def _stamp_ns(header) -> int:
+    return int(header.stamp.sec) * _NS + int(header.stamp.nanosec)
+
+
+class PoseDetectorNode(Node):
+    """See module docstring. ``detector``: inject an object with ``detect(bgr) -> PoseDetection``
+    and ``name`` (tests); default builds a :class:`~gm_detect.blazepose.BlazePoseDetector`."""
+
+    def __init__(self, detector=None, **node_kwargs):
+        super().__init__(NODE_NAME, **node_kwargs)
+        p = self._params = {}
+        p["mode"] = declare(self, "mode", "bag", "live: sensor-data QoS, newest frame only, stale "
+                            "frames dropped and counted; bag: reliable keep-all QoS, every frame "
+                            "in order.", choices=MODES)
+        p["image_topic"] = declare(self, "image_topic", "/camera/image",
+                                   "sensor_msgs/Image input topic ('' disables).")
+        p["compressed_topic"] = declare(self, "compressed_topic", "/camera/image/compressed",
+                                        "sensor_msgs/CompressedImage input topic ('' disables).")
+        p["keypoints_topic"] = declare(self, "keypoints_topic", "/detections/keypoints2d",
+                                       "gm_msgs/Keypoints2D output topic.")
+        p["pose3d_topic"] = declare(self, "pose3d_topic", "/detections/pose3d",
+                                    "gm_msgs/LocalPose3D output topic.")
+        p["model_complexity"] = declare(self, "model_complexity", 1, "BlazePose model: 0 lite, "
+                                        "1 full, 2 heavy (only models shipped in the mediapipe "
+                                        "wheel work offline; 0.10.14 ships 1).", lo=0, hi=2)
+        p["min_confidence"] = declare(self, "min_confidence", 0.0, "Landmarks with visibility "
+                                      "below this are published with confidence 0 (missing).",
+                                      lo=0.0, hi=1.0)
+        p["min_detection_confidence"] = declare(self, "min_detection_confidence", 0.5,
+                                                "MediaPipe person-detection threshold.",
+                                                lo=0.0, hi=1.0)
+        p["min_tracking_confidence"] = declare(self, "min_tracking_confidence", 0.5,
+                                               "MediaPipe landmark-tracking threshold (video).",
+                                               lo=0.0, hi=1.0)
+        p["static_image_mode"] = declare(self, "static_image_mode", False, "true: detect afresh "
+                                         "on every image (unrelated images); false: track "
+                                         "through the video.")
+        p["smooth_landmarks"] = declare(self, "smooth_landmarks", True,
+                                        "MediaPipe temporal landmark filter (video mode).")
+        p["frame_index_source"] = declare(self, "frame_index_source", "arrival", "arrival: "
+                                          "count images from 0 in arrival order; stamp: "
+                                          "round((stamp - first stamp) * nominal_fps).",
+                                          choices=FRAME_INDEX_SOURCES)
+        p["nominal_fps"] = declare(self, "nominal_fps", 30.0, "Frame rate for "
+                                   "frame_index_source=stamp.", lo=0.1, hi=1000.0)
+        p["max_latency_s"] = declare(self, "max_latency_s", 0.0, "Live mode: drop frames whose "
+                                     "stamp is older than this by the node clock (0 = off; needs "
+                                     "synchronised clocks or use_sim_time).", lo=0.0, hi=60.0)
+        p["stats_period_s"] = declare(self, "stats_period_s", 5.0, "Period of the /diagnostics "
+                                      "counters (0 = off).", lo=0.0, hi=3600.0)
+
+        if detector is None:
+            from .blazepose import BlazePoseDetector  # lazy: mediapipe import is slow
+            detector = BlazePoseDetector(
+                model_complexity=p["model_complexity"],
+                static_image_mode=p["static_image_mode"],
+                min_detection_confidence=p["min_detection_confidence"],
+                min_tracking_confidence=p["min_tracking_confidence"],
+                min_confidence=p["min_confidence"],
+                smooth_landmarks=p["smooth_landmarks"])
+        self.detector = detector
+        self.problems = ProblemCounter(self.get_logger())
+        self._lock = threading.Lock()
+        self.stats = dict(received=0, processed=0, published_person=0, published_no_person=0,
+                          dropped_superseded=0, dropped_stale=0, duplicates=0)
+        self._arrivals = 0
+        self._first_stamp_ns: int | None = None
+        self._last_processed_ns: int | None = None
+        self._recent_stamps: deque[int] = deque(maxlen=_DEDUP_WINDOW)
+        self._recent_set: set[int] = set()
+
+        live = p["mode"] == "live"
+        if live:
+            in_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_LIVE_DEPTH,
+                                reliability=qos_profile_sensor_data.reliability,
+                                durability=DurabilityPolicy.VOLATILE)
+        else:
+            in_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                                reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.VOLATILE)
+        # Outputs are reliable in both modes: they are small and the estimator needs them all.
+        out_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_kp = self.create_publisher(Keypoints2D, p["keypoints_topic"], out_qos)
+        self.pub_3d = self.create_publisher(LocalPose3D, p["pose3d_topic"], out_qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+
+        self._slot = None  # live mode: (frame_index, msg, kind) of the newest waiting frame
+        self._cv = threading.Condition()
+        self._stop = False
+        self._worker = None
+        if live:
+            self._worker = threading.Thread(target=self._worker_loop, name="pose_detector",
+                                            daemon=True)
+            self._worker.start()
+        cb_raw = (lambda m: self._on_image(m, "raw"))
+        cb_cmp = (lambda m: self._on_image(m, "compressed"))
+        self._subs = []
+        if p["image_topic"]:
+            self._subs.append(self.create_subscription(Image, p["image_topic"], cb_raw, in_qos))
+        if p["compressed_topic"]:
+            self._subs.append(self.create_subscription(CompressedImage, p["compressed_topic"],
+                                                       cb_cmp, in_qos))
+        if not self._subs:
+            self.get_logger().warning("both image_topic and compressed_topic are empty: idle")
+        if p["stats_period_s"] > 0:
+            self.create_timer(p["stats_period_s"], self._publish_diagnostics)
+        self.get_logger().info(
+            f"{self.detector.name} in {p['mode']} mode: {p['image_topic'] or '-'} + "
+            f"{p['compressed_topic'] or '-'} -> {p['keypoints_topic']}, {p['pose3d_topic']}")
+
+    # ------------------------------------------------------------------ input
+    def _frame_index(self, stamp_ns: int) -> int:
+        if self._first_stamp_ns is None:
+            self._first_stamp_ns = stamp_ns
+        if self._params["frame_index_source"] == "stamp":
+            dt = (stamp_ns - self._first_stamp_ns) / _NS
+            return max(0, int(round(dt * self._params["nominal_fps"])))
+        return self._arrivals
+
+    def _on_image(self, msg, kind: str) -> None:
+        stamp_ns = _stamp_ns(msg.header)
+        with self._lock:
+            if stamp_ns in self._recent_set:
+                self.stats["duplicates"] += 1
+                return
+            if len(self._recent_stamps) == self._recent_stamps.maxlen:
+                self._recent_set.discard(self._recent_stamps[0])
+            self._recent_stamps.append(stamp_ns)
+            self._recent_set.add(stamp_ns)
+            self.stats["received"] += 1
+            index = self._frame_index(stamp_ns)
+            self._arrivals += 1
+        if self._worker is None:
+            self._process(index, msg, kind)
+            return
+        with self._cv:
+            if self._slot is not None:
+                with self._lock:
+                    self.stats["dropped_superseded"] += 1
+            self._slot = (index, msg, kind)
+            self._cv.notify()
+
+    def _worker_loop(self) -> None:
+        while True:
+            with self._cv:
+                while self._slot is None and not self._stop:
+                    self._cv.wait()
+                if self._stop:
+                    return
+                index, msg, kind = self._slot
+                self._slot = None
+            self._process(index, msg, kind)
+
+    def _is_stale(self, stamp_ns: int) -> bool:
+        if self._last_processed_ns is not None and stamp_ns <= self._last_processed_ns:
+            return True
+        max_lat = self._params["max_latency_s"]
+        if max_lat > 0:
+            age = (self.get_clock().now().nanoseconds - stamp_ns) / _NS
+            return age > max_lat
+        return False
+
+    # ------------------------------------------------------------------ processing
+    def _process(self, index: int, msg, kind: str) -> None:
+        stamp_ns = _stamp_ns(msg.header)
+        if self._worker is not None and self._is_stale(stamp_ns):
+            with self._lock:
+                self.stats["dropped_stale"] += 1
+            return
+        try:
+            bgr = image_to_bgr(msg) if kind == "raw" else compressed_to_bgr(msg)
+        except UnsupportedEncoding as e:
+            what = msg.encoding if kind == "raw" else msg.format
+            self.problems.report(f"unsupported_encoding:{what}", str(e))
+            return
+        except CorruptImage as e:
+            what = msg.encoding if kind == "raw" else (msg.format or "compressed")
+            self.problems.report(f"corrupt_image:{what}", str(e))
+            return
+        except Exception as e:  # noqa: BLE001 -- any decoder failure must not kill the node
+            self.problems.report(f"decode_error:{type(e).__name__}", str(e))
+            return
+        try:
+            det = self.detector.detect(bgr)
+        except Exception as e:  # noqa: BLE001 -- mediapipe errors skip the frame, not the node
+            self.problems.report(f"detector_error:{type(e).__name__}", str(e))
+            return
+        name = self.detector.name
+        self.pub_kp.publish(make_keypoints2d(msg.header, index, name, det.person_detected,
+                                             det.image_size, det.uv, det.confidence))
+        self.pub_3d.publish(make_local_pose3d(msg.header, index, name, det.person_detected,
+                                              det.xyz, det.confidence))
+        with self._lock:
+            self._last_processed_ns = stamp_ns
+            self.stats["processed"] += 1
+            self.stats["published_person" if det.person_detected else "published_no_person"] += 1
+
+    # ------------------------------------------------------------------ reporting
+    def all_counts(self) -> dict[str, int]:
+        """Frame counters plus problem counts by kind."""
+        with self._lock:
+            out = dict(self.stats)
+        out.update(self.problems.counts())
+        return out
+
+    def _publish_diagnostics(self) -> None:
+        counts = self.all_counts()
+        st = DiagnosticStatus(name=f"{self.get_name()}: {self.detector.name}",
+                              hardware_id="gm_detect",
+                              level=DiagnosticStatus.WARN if self.problems.total() else
+                              DiagnosticStatus.OK,
+                              message="problems skipped" if self.problems.total() else "ok")
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in counts.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+
+    def destroy_node(self):
+        if self._worker is not None:
+            with self._cv:
+                self._stop = True
+                self._cv.notify()
+            self._worker.join(timeout=5.0)
+        self.get_logger().info(f"counters: {self.all_counts()}")
+        close = getattr(self.detector, "close", None)
+        if close is not None:
+            close()
+        return super().destroy_node()
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = PoseDetectorNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

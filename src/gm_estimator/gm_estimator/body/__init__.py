@@ -1,0 +1,1 @@
+"""Body model: topology, skeleton FK, BVH import, egocentrization, contacts."""

@@ -1,0 +1,1 @@
+"""Training data: motion corpus built from real BVH mocap (gm-data)."""

@@ -1,0 +1,248 @@
+"""ROS 2 node ``gm-odometry``: images in, CameraDelta per frame out; BiasTarget in, CameraDeltaArray out.
+
+Topics (parameters):
+  image_topic (sensor_msgs/Image, default /camera/image; rgb8, bgr8, rgba8, bgra8, mono8, mono16)
+  compressed_topic (sensor_msgs/CompressedImage jpeg/png, default /camera/image/compressed; '' disables)
+  delta_topic (gm_msgs/CameraDelta, default /odometry/delta): one per frame after the first
+  bias_topic (gm_msgs/BiasTarget, default /estimator/bias_target) -> biased_topic (gm_msgs/CameraDeltaArray,
+    default /odometry/biased) with the same window_id and iteration.
+Frame index: ``frame_index_source`` = "count" (default: arrival order 0, 1, 2, ... over both image topics) or
+"stamp" (round((stamp - first stamp) * nominal_fps), robust to dropped frames). The node keeps a map
+index <-> stamp; BiasTarget.frame_indices are interpreted in this index space, which matches the rest of the
+graph when every node counts frames of the same stream (CONVENTIONS.md: frame_index first, stamp second).
+Focal: initial guess from ``vfov_deg`` (70 deg); the BiasTarget's focal_px is adopted when
+``adopt_estimator_focal``. CameraInfo is read only when ``known_intrinsics`` is true. Ground-truth topics
+(/gt/...) are refused.
+"""
+from __future__ import annotations
+
+import sys
+from collections import OrderedDict
+from typing import Dict, Optional
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+from .biased_ransac import RansacParams
+from .features import FeatureParams
+from .image_decode import ImageDecodeError, decode_compressed, decode_image
+from .model_selection import SelectionParams
+from .odometry import Delta, OdometryParams, VisualOdometry
+from .rotations import matrix_from_pose, quat_from_matrix
+
+#: Bound of the index <-> stamp map (frames).
+_STAMP_MAP_SIZE = 2000
+#: Image queue depth: a biased re-run of a long window blocks the single-threaded executor for a while.
+_IMAGE_QUEUE_DEPTH = 60
+GT_PREFIX = "/gt/"
+
+
+def _float(lo, hi, desc):
+    return ParameterDescriptor(description=desc, floating_point_range=[FloatingPointRange(from_value=float(lo),
+                                                                                          to_value=float(hi))])
+
+
+def _int(lo, hi, desc):
+    return ParameterDescriptor(description=desc, integer_range=[IntegerRange(from_value=int(lo), to_value=int(hi))])
+
+
+def _str(desc):
+    return ParameterDescriptor(description=desc)
+
+
+def delta_to_msg(d: Delta, frame_id: str) -> CameraDelta:
+    """Core Delta -> gm_msgs/CameraDelta (stamps must be builtin_interfaces/Time or None)."""
+    m = CameraDelta()
+    m.header.frame_id = frame_id
+    if isinstance(d.stamp_b, Time):
+        m.header.stamp = d.stamp_b
+    if isinstance(d.stamp_a, Time):
+        m.stamp_a = d.stamp_a
+    m.frame_index_a, m.frame_index_b = int(d.frame_index_a), int(d.frame_index_b)
+    m.model, m.valid, m.translation_known, m.reason = int(d.model), bool(d.valid), bool(d.translation_known), d.reason
+    q = quat_from_matrix(d.R)
+    m.rotation.x, m.rotation.y, m.rotation.z, m.rotation.w = (float(v) for v in q)
+    m.translation.x, m.translation.y, m.translation.z = (float(v) for v in d.t)
+    m.num_matches, m.num_inliers = int(d.num_matches), int(d.num_inliers)
+    fin = lambda v: float(v) if np.isfinite(v) else 0.0  # noqa: E731  (NaN is not useful in a message)
+    m.median_shift_px, m.score, m.focal_px = fin(d.median_shift_px), fin(d.score), fin(d.focal_px)
+    m.window_id, m.iteration, m.bias_weight = int(d.window_id), int(d.iteration), float(d.bias_weight)
+    return m
+
+
+class OdometryNode(Node):
+    def __init__(self):
+        super().__init__("gm_odometry")
+        dp = self.declare_parameter
+        dp("image_topic", "/camera/image", _str("sensor_msgs/Image input topic"))
+        dp("compressed_topic", "/camera/image/compressed", _str("sensor_msgs/CompressedImage input ('' = off)"))
+        dp("delta_topic", "/odometry/delta", _str("gm_msgs/CameraDelta output, one per frame after the first"))
+        dp("bias_topic", "/estimator/bias_target", _str("gm_msgs/BiasTarget input"))
+        dp("biased_topic", "/odometry/biased", _str("gm_msgs/CameraDeltaArray output"))
+        dp("camera_frame_id", "camera", _str("header.frame_id of published deltas (camera optical frame)"))
+        dp("frame_index_source", "count", _str("'count' (arrival order) or 'stamp' (stamp * nominal_fps)"))
+        dp("nominal_fps", 30.0, _float(1, 1000, "fps for frame_index_source=stamp"))
+        dp("internal_height", 320, _int(64, 4096, "SIFT image height in px (input is downscaled, never up)"))
+        dp("nfeatures", 500, _int(50, 20000, "SIFT feature cap per frame"))
+        dp("contrast_threshold", 0.03, _float(0.001, 0.5, "SIFT contrast threshold"))
+        dp("ratio", 0.8, _float(0.1, 1.0, "Lowe ratio test threshold"))
+        dp("mutual", True, _str("keep only mutual best matches"))
+        dp("ransac_max_iterations", 512, _int(8, 100000, "max minimal-sample hypotheses per model"))
+        dp("ransac_min_iterations", 64, _int(1, 100000, "min hypotheses before adaptive termination"))
+        dp("ransac_threshold_px", 2.0, _float(0.05, 50.0, "inlier threshold on Sampson/transfer error, full-res px"))
+        dp("ransac_confidence", 0.999, _float(0.5, 0.999999, "adaptive termination confidence"))
+        dp("lo_iterations", 4, _int(0, 50, "local-optimisation re-fits"))
+        dp("s_rt", 2.0, _float(0.0, 1000.0, "s_R/T of eq. 5.22: rotation vs translation weight in d_cVAE"))
+        dp("seed", 0, _int(0, 2 ** 31 - 1, "RANSAC base seed"))
+        dp("min_matches", 30, _int(8, 100000, "putative matches needed for a valid delta"))
+        dp("min_inliers", 20, _int(4, 100000, "inliers needed for a valid delta"))
+        dp("static_shift_px", 0.3, _float(0.0, 100.0, "median shift (px) below which the pair is static"))
+        dp("gric_margin", 0.0, _float(-10.0, 10.0, "per-match GRIC margin; > 0 favours homography"))
+        dp("vfov_deg", 70.0, _float(5.0, 175.0, "initial focal guess as vertical field of view (deg)"))
+        dp("known_intrinsics", False, _str("if true, read the focal from CameraInfo (never otherwise)"))
+        dp("camera_info_topic", "/camera/camera_info", _str("CameraInfo topic, only with known_intrinsics"))
+        dp("adopt_estimator_focal", True, _str("use BiasTarget.focal_px as the current focal from then on"))
+        dp("cache_pairs", 300, _int(2, 100000, "match records kept for biased re-runs (LRU)"))
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+
+        topics = {n: g(n) for n in ("image_topic", "compressed_topic", "delta_topic", "bias_topic", "biased_topic",
+                                    "camera_info_topic")}
+        for name, topic in topics.items():
+            if topic and str(topic).startswith(GT_PREFIX):
+                raise ValueError(f"parameter {name}={topic}: the odometry must never use ground-truth topics")
+        self._index_source = g("frame_index_source")
+        if self._index_source not in ("count", "stamp"):
+            raise ValueError(f"frame_index_source must be 'count' or 'stamp', got {self._index_source}")
+        self._fps = float(g("nominal_fps"))
+        self._frame_id = g("camera_frame_id")
+        params = OdometryParams(
+            features=FeatureParams(g("internal_height"), g("nfeatures"), g("contrast_threshold"), g("ratio"),
+                                   g("mutual")),
+            ransac=RansacParams(threshold_px=g("ransac_threshold_px"), max_iterations=g("ransac_max_iterations"),
+                                min_iterations=g("ransac_min_iterations"), confidence=g("ransac_confidence"),
+                                lo_iterations=g("lo_iterations"), s_rt=g("s_rt"), seed=g("seed")),
+            selection=SelectionParams(min_matches=g("min_matches"), min_inliers=g("min_inliers"),
+                                      static_shift_px=g("static_shift_px"), gric_margin=g("gric_margin")),
+            vfov_deg=g("vfov_deg"), cache_pairs=g("cache_pairs"), cache_frames=g("cache_pairs") + 1)
+        self.vo = VisualOdometry(params)
+        self._adopt_focal = bool(g("adopt_estimator_focal"))
+        self._count = 0
+        self._first_stamp_ns: Optional[int] = None
+        self._stamps: "OrderedDict[int, Time]" = OrderedDict()
+        self._bad: Dict[str, int] = {}
+
+        qos_img = QoSProfile(depth=_IMAGE_QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_LAST)
+        self.pub_delta = self.create_publisher(CameraDelta, topics["delta_topic"], 50)
+        self.pub_biased = self.create_publisher(CameraDeltaArray, topics["biased_topic"], 10)
+        self.create_subscription(Image, topics["image_topic"], self._on_image, qos_img)
+        if topics["compressed_topic"]:
+            self.create_subscription(CompressedImage, topics["compressed_topic"], self._on_compressed, qos_img)
+        self.create_subscription(BiasTarget, topics["bias_topic"], self._on_bias, 10)
+        if g("known_intrinsics"):
+            self.create_subscription(CameraInfo, topics["camera_info_topic"], self._on_info, 1)
+        self.get_logger().info(f"gm_odometry up: images {topics['image_topic']}, deltas {topics['delta_topic']}, "
+                               f"initial vfov {g('vfov_deg')} deg, internal height {g('internal_height')} px")
+
+    # ------------------------------------------------------------------------------------------ helpers
+    def _bad_image(self, kind: str, text: str) -> None:
+        n = self._bad.get(kind, 0) + 1
+        self._bad[kind] = n
+        if n == 1:  # once per kind; the counter is in the diagnostics of later logs
+            self.get_logger().warning(f"skipping bad image ({kind}): {text} [further ones counted silently]")
+        elif n % 100 == 0:
+            self.get_logger().warning(f"{n} bad images of kind {kind} skipped so far")
+
+    def _index_for(self, stamp: Time) -> int:
+        if self._index_source == "count":
+            idx = self._count
+        else:
+            ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+            if self._first_stamp_ns is None:
+                self._first_stamp_ns = ns
+            idx = int(round((ns - self._first_stamp_ns) * 1e-9 * self._fps))
+        self._count += 1
+        return idx
+
+    def _handle(self, img: np.ndarray, stamp: Time) -> None:
+        idx = self._index_for(stamp)
+        self._stamps[idx] = stamp
+        while len(self._stamps) > _STAMP_MAP_SIZE:
+            self._stamps.popitem(last=False)
+        try:
+            d = self.vo.process(idx, stamp, img)
+        except Exception as e:  # defensive: the stream must go on (the core is not expected to raise)
+            self.get_logger().error(f"odometry failed on frame {idx}: {e!r}")
+            return
+        if d is not None:
+            self.pub_delta.publish(delta_to_msg(d, self._frame_id))
+
+    # ---------------------------------------------------------------------------------------- callbacks
+    def _on_image(self, msg: Image) -> None:
+        try:
+            img = decode_image(msg)
+        except ImageDecodeError as e:
+            return self._bad_image(e.kind, str(e))
+        self._handle(img, msg.header.stamp)
+
+    def _on_compressed(self, msg: CompressedImage) -> None:
+        try:
+            img = decode_compressed(msg)
+        except ImageDecodeError as e:
+            return self._bad_image(e.kind, str(e))
+        self._handle(img, msg.header.stamp)
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        f = float(msg.k[0])
+        if f > 0 and (self.vo.focal_px is None or abs(self.vo.focal_px - f) > 1e-6):
+            self.vo.set_focal(f)
+            self.get_logger().info(f"known_intrinsics: focal {f:.1f} px from CameraInfo")
+
+    def _on_bias(self, msg: BiasTarget) -> None:
+        out = CameraDeltaArray()
+        out.header.stamp = self.get_clock().now().to_msg()
+        out.header.frame_id = self._frame_id
+        out.window_id, out.iteration, out.bias_weight = msg.window_id, msg.iteration, msg.bias_weight
+        idx = [int(i) for i in msg.frame_indices]
+        if len(idx) != len(msg.camera_poses):
+            self.get_logger().error(f"BiasTarget window {msg.window_id}: {len(idx)} indices vs "
+                                    f"{len(msg.camera_poses)} poses; answering with no deltas")
+            self.pub_biased.publish(out)
+            return
+        focal = float(msg.focal_px) if msg.focal_px > 0 else None
+        if focal is not None and self._adopt_focal:
+            self.vo.set_focal(focal)
+        poses = np.array([matrix_from_pose(p) for p in msg.camera_poses]).reshape(-1, 4, 4)
+        deltas = self.vo.rerun_biased(idx, poses, float(msg.bias_weight), focal, msg.window_id, msg.iteration)
+        for d in deltas:
+            d.stamp_a = d.stamp_a if isinstance(d.stamp_a, Time) else self._stamps.get(d.frame_index_a)
+            d.stamp_b = d.stamp_b if isinstance(d.stamp_b, Time) else self._stamps.get(d.frame_index_b)
+            out.deltas.append(delta_to_msg(d, self._frame_id))
+        self.pub_biased.publish(out)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = OdometryNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))

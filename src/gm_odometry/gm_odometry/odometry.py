@@ -1,0 +1,265 @@
+"""Offline visual-odometry API (pure core, no ROS): per-frame deltas and biased re-runs on cached matches.
+
+    vo = VisualOdometry(OdometryParams())
+    d = vo.process(frame_index, stamp, image_gray)      # Delta for pair (previous frame, this frame) or None
+    ds = vo.rerun_biased(frame_indices, T_world_camera (M, 4, 4), bias_weight, focal_px)   # M - 1 Deltas
+    vo.set_focal(f_px); vo.release(frame_indices); vo.summary()
+
+Convention (CameraDelta.msg): p_b = R_ba p_a + t_ba, frame a earlier, t_ba unit (scale unknown).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from .biased_ransac import MODEL_F, MODEL_H, PoseTarget, RansacParams, RansacResult, pose_distance, run_ransac
+from .eight_point import intrinsics
+from .features import DEFAULT_CACHE_PAIRS, FeatureExtractor, FeatureParams, Features, LRUCache, Matches
+from .model_selection import (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY, MODEL_NAMES, MODEL_NONE, MODEL_STATIC,
+                              PairClassification, SelectionParams, classify_pair, model_seed)
+
+#: Default initial vertical field of view when the focal is unknown (DESIGN/brief: 70 deg).
+DEFAULT_VFOV_DEG = 70.0
+
+
+def focal_from_vfov(vfov_deg: float, image_height: int) -> float:
+    """f_px = H / (2 tan(vfov / 2)) (square pixels; CONVENTIONS.md)."""
+    return image_height / (2.0 * math.tan(math.radians(vfov_deg) / 2.0))
+
+
+def delta_from_poses(T_wa: np.ndarray, T_wb: np.ndarray):
+    """Target delta from two T_world_camera (4, 4): R_ba = R_wb^T R_wa, t_ba = R_wb^T (c_a - c_b) normalised.
+
+    Returns (R (3, 3), t (3,) unit or None when the centres coincide)."""
+    R_wa, c_a = T_wa[:3, :3], T_wa[:3, 3]
+    R_wb, c_b = T_wb[:3, :3], T_wb[:3, 3]
+    R = R_wb.T @ R_wa
+    t = R_wb.T @ (c_a - c_b)
+    nt = np.linalg.norm(t)
+    return R, (t / nt if nt > 1e-12 else None)
+
+
+@dataclass
+class Delta:
+    """Python mirror of gm_msgs/CameraDelta.
+
+    R: (3, 3) R_ba; t: (3,) unit t_ba (zeros when translation unknown); model: MODEL_* constant;
+    median_shift_px: median displacement of the inlier matches (all matches for static); score: d_RANSAC of the
+    chosen hypothesis (MSAC outlier equivalents + b * d_cVAE, lower is better); focal_px: focal used for E and
+    R-from-H; stamp_a / stamp_b: opaque stamps as passed to process(). d_rep / d_cvae: the two parts of score.
+    """
+
+    frame_index_a: int
+    frame_index_b: int
+    stamp_a: Any
+    stamp_b: Any
+    model: int
+    valid: bool
+    translation_known: bool
+    reason: str
+    R: np.ndarray = field(default_factory=lambda: np.eye(3))
+    t: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    num_matches: int = 0
+    num_inliers: int = 0
+    median_shift_px: float = float("nan")
+    score: float = float("nan")
+    focal_px: float = float("nan")
+    window_id: int = 0
+    iteration: int = 0
+    bias_weight: float = 0.0
+    d_rep: float = float("nan")
+    d_cvae: float = float("nan")
+
+    @property
+    def model_name(self) -> str:
+        return MODEL_NAMES.get(self.model, "?")
+
+
+@dataclass
+class OdometryParams:
+    """features / ransac / selection: sub-parameters. vfov_deg: initial focal guess as vertical FoV, used until
+    set_focal() (or focal_px here) is given. cache_frames: features kept (LRU); cache_pairs: match records."""
+
+    features: FeatureParams = field(default_factory=FeatureParams)
+    ransac: RansacParams = field(default_factory=RansacParams)
+    selection: SelectionParams = field(default_factory=SelectionParams)
+    vfov_deg: float = DEFAULT_VFOV_DEG
+    focal_px: Optional[float] = None
+    cache_frames: int = DEFAULT_CACHE_PAIRS + 1
+    cache_pairs: int = DEFAULT_CACHE_PAIRS
+
+
+@dataclass
+class _PairRecord:
+    matches: Matches
+    cls: PairClassification
+    stamp_a: Any
+    stamp_b: Any
+
+
+def _pair_seed(a: int, b: int) -> int:
+    return (int(a) * 1000003 + int(b)) % (2 ** 31)
+
+
+class VisualOdometry:
+    """SIFT + (biased) RANSAC odometry over a stream of grey images. Not thread-safe; one per node."""
+
+    def __init__(self, params: Optional[OdometryParams] = None):
+        self.params = params or OdometryParams()
+        self._extractor = FeatureExtractor(self.params.features)
+        self._frames = LRUCache(self.params.cache_frames)     # index -> (Features, stamp)
+        self._pairs = LRUCache(self.params.cache_pairs)       # (a, b) -> _PairRecord
+        self._focal: Optional[float] = self.params.focal_px
+        self._image_size: Optional[tuple] = None
+        self._last: Optional[int] = None
+        self._counts: Dict[str, int] = {name: 0 for name in MODEL_NAMES.values()}
+        #: last per-frame timings in seconds: detect, match, ransac (model selection incl. both RANSACs).
+        self.last_timing: Dict[str, float] = {}
+
+    # ----------------------------------------------------------------------------------------------- focal
+    @property
+    def focal_px(self) -> Optional[float]:
+        """Current focal in px (None before the first image when only a FoV guess is configured)."""
+        return self._focal
+
+    def set_focal(self, f_px: float) -> None:
+        """Set the focal (px) used for E = C^T F C and R from H from now on (e.g. the estimator's estimate)."""
+        if not (f_px > 0 and math.isfinite(f_px)):
+            raise ValueError(f"focal must be positive and finite, got {f_px}")
+        self._focal = float(f_px)
+
+    def _C(self, focal: Optional[float] = None) -> np.ndarray:
+        f = focal if focal is not None else self._focal
+        return intrinsics(f, self._image_size)
+
+    # -------------------------------------------------------------------------------------------- process
+    def process(self, frame_index: int, stamp: Any, image_gray: np.ndarray) -> Optional[Delta]:
+        """Add one frame; returns the Delta of (previous processed frame -> this frame), None for the first.
+
+        image_gray: (H, W) uint8 (or anything FeatureExtractor.detect accepts). Never raises on bad content:
+        a textureless image yields an invalid Delta with a reason.
+        """
+        import time
+        frame_index = int(frame_index)
+        img = np.asarray(image_gray)
+        size = (int(img.shape[1]), int(img.shape[0]))
+        if self._image_size != size:
+            if self._image_size is not None:
+                self._last = None  # resolution change: do not match across it
+            self._image_size = size
+        if self._focal is None:
+            self._focal = focal_from_vfov(self.params.vfov_deg, size[1])
+        t0 = time.perf_counter()
+        feats = self._extractor.detect(img)
+        t1 = time.perf_counter()
+        self._frames.put(frame_index, (feats, stamp))
+        prev, self._last = self._last, frame_index
+        self.last_timing = {"detect": t1 - t0, "match": 0.0, "ransac": 0.0}
+        if prev is None or prev == frame_index:
+            return None
+        fa, stamp_a = self._frames.get(prev)
+        delta, rec = self._pair(prev, frame_index, fa, feats, stamp_a, stamp)
+        self._counts[delta.model_name] += 1
+        return delta
+
+    def _pair(self, a: int, b: int, fa: Features, fb: Features, stamp_a, stamp_b):
+        import time
+        t0 = time.perf_counter()
+        m = self._extractor.match(fa, fb)
+        t1 = time.perf_counter()
+        cls = classify_pair(m.pts_a, m.pts_b, self._C(), self.params.ransac, self.params.selection,
+                            _pair_seed(a, b))
+        t2 = time.perf_counter()
+        self.last_timing.update(match=t1 - t0, ransac=t2 - t1)
+        rec = _PairRecord(m, cls, stamp_a, stamp_b)
+        self._pairs.put((a, b), rec)
+        return self._delta(a, b, rec, cls.result, self._focal), rec
+
+    def _delta(self, a: int, b: int, rec: _PairRecord, res: Optional[RansacResult], focal: float,
+               bias: float = 0.0, target: Optional[PoseTarget] = None) -> Delta:
+        cls = rec.cls
+        d = Delta(a, b, rec.stamp_a, rec.stamp_b, cls.model, False, False, cls.reason,
+                  num_matches=cls.num_matches, median_shift_px=cls.median_shift_px, focal_px=float(focal),
+                  bias_weight=float(bias))
+        if cls.model == MODEL_STATIC:
+            d.valid = True
+            d.num_inliers = cls.num_matches
+            d.d_rep = 0.0
+            # The static decision is data-driven and not re-opened by the bias; report the distance only.
+            d.d_cvae = float(pose_distance(np.eye(3), None, target, self.params.ransac.s_rt)) if target else 0.0
+            d.score = bias * d.d_cvae if target else 0.0
+        elif cls.model in (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY) and res is not None:
+            d.valid = True
+            d.R = res.R
+            d.translation_known = res.t is not None
+            d.t = res.t if res.t is not None else np.zeros(3)
+            d.num_inliers = res.n_inliers
+            sh = np.linalg.norm(rec.matches.pts_b[res.inliers] - rec.matches.pts_a[res.inliers], axis=1)
+            d.median_shift_px = float(np.median(sh)) if len(sh) else float("nan")
+            d.score, d.d_rep, d.d_cvae = res.score, res.d_rep, res.d_cvae
+        return d
+
+    # ------------------------------------------------------------------------------------------ biased
+    def rerun_biased(self, frame_indices: Sequence[int], camera_poses_world: np.ndarray, bias_weight: float,
+                     focal_px: Optional[float] = None, window_id: int = 0, iteration: int = 0) -> List[Delta]:
+        """Biased RANSAC (eq. 5.23) for each consecutive pair of a window, on cached matches.
+
+        frame_indices: (M,) increasing frame indices; camera_poses_world: (M, 4, 4) T_world_camera of the
+        target (cVAE) path; bias_weight: b_cVAE >= 0; focal_px: focal for E / R-from-H (default: current).
+        The pair's model (F / H / static / invalid) is the one chosen unbiased; a pair without cached matches
+        is matched from cached features when both frames' features are still cached, else invalid.
+        Returns M - 1 Deltas (window_id / iteration copied in).
+        """
+        idx = [int(i) for i in frame_indices]
+        poses = np.asarray(camera_poses_world, dtype=float)
+        if poses.shape != (len(idx), 4, 4):
+            raise ValueError(f"camera_poses_world must be ({len(idx)}, 4, 4), got {poses.shape}")
+        focal = float(focal_px) if focal_px is not None else self._focal
+        out: List[Delta] = []
+        for k in range(len(idx) - 1):
+            a, b = idx[k], idx[k + 1]
+            R_t, t_t = delta_from_poses(poses[k], poses[k + 1])
+            target = PoseTarget(R_t, t_t)
+            rec = self._pairs.get((a, b))
+            if rec is None:
+                fa, fb = self._frames.get(a), self._frames.get(b)
+                if fa is None or fb is None or self._image_size is None:
+                    out.append(Delta(a, b, None, None, MODEL_NONE, False, False,
+                                     "no cached matches or features for this pair", focal_px=float(focal or 0),
+                                     window_id=window_id, iteration=iteration, bias_weight=float(bias_weight)))
+                    continue
+                _, rec = self._pair(a, b, fa[0], fb[0], fa[1], fb[1])
+            res = None
+            if rec.cls.model in (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY):
+                kind = MODEL_F if rec.cls.model == MODEL_FUNDAMENTAL else MODEL_H
+                res = run_ransac(kind, rec.matches.pts_a, rec.matches.pts_b, self._C(focal), self.params.ransac,
+                                 model_seed(self.params.ransac.seed, kind, _pair_seed(a, b)), target,
+                                 float(bias_weight))
+            d = self._delta(a, b, rec, res, focal, float(bias_weight), target)
+            d.window_id, d.iteration = int(window_id), int(iteration)
+            out.append(d)
+        return out
+
+    # ---------------------------------------------------------------------------------------- housekeeping
+    def release(self, frame_indices: Sequence[int]) -> None:
+        """Forget matches of pairs inside frame_indices and those frames' features (a window became final).
+        The latest processed frame's features are kept, the next frame is matched against them."""
+        s = {int(i) for i in frame_indices}
+        for key in self._pairs.keys():
+            if key[0] in s and key[1] in s:
+                self._pairs.pop(key)
+        for i in s:
+            if i != self._last:
+                self._frames.pop(i)
+
+    def cached_pairs(self) -> List[tuple]:
+        return self._pairs.keys()
+
+    def summary(self) -> Dict[str, Any]:
+        """Per-sequence counts of pairs processed by process(): fundamental / homography / static / invalid."""
+        total = sum(self._counts.values())
+        return {"pairs": total, **self._counts,
+                "fractions": {k: (v / total if total else 0.0) for k, v in self._counts.items()}}

@@ -1,0 +1,1 @@
+"""Tests of gm_detect (issue 5)."""
