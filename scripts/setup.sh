@@ -29,17 +29,19 @@ if [ ! -x "$VENV/bin/python" ]; then
   "$PY" -m venv "$VENV"
 fi
 mkdir -p "$STAMPS"
-PIP="$VENV/bin/python -m pip"
+PIPLOG=$STAMPS/pip.log
+# pip's progress and warnings go to a log; it is shown only when a step fails.
+pip_q() { "$VENV/bin/python" -m pip "$@" >>"$PIPLOG" 2>&1 || { tail -40 "$PIPLOG"; echo "setup: pip $* failed (log: $PIPLOG)" >&2; exit 1; }; }
 
 # 1. Python dependencies (pinned).
 req_hash=$(hash_of requirements.txt)
 if [ "$(cat "$STAMPS/requirements" 2>/dev/null)" != "$req_hash" ]; then
   log "installing requirements.txt"
-  $PIP install -q --upgrade pip
-  $PIP install -q -r requirements.txt
+  pip_q install -q --upgrade pip
+  pip_q install -q -r requirements.txt
   # mediapipe's declared dependencies pull opencv-contrib-python (clashes with
   # opencv-python-headless) and jax (unused for pose): install it without them.
-  $PIP install -q --no-deps -r requirements-nodeps.txt
+  pip_q install -q --no-deps -r requirements-nodeps.txt
   echo "$req_hash" > "$STAMPS/requirements"
 fi
 
@@ -90,7 +92,7 @@ pkg_hash=$(hash_of src/gm_*/setup.py src/gm_*/package.xml)
 if [ "$(cat "$STAMPS/packages" 2>/dev/null)" != "$pkg_hash" ]; then
   log "installing node packages"
   for p in gm_estimator gm_detect gm_odometry gm_eval; do
-    $PIP install -q --no-deps --no-build-isolation -e "src/$p"
+    pip_q install -q --no-deps --no-build-isolation -e "src/$p"
   done
   echo "$pkg_hash" > "$STAMPS/packages"
 fi
