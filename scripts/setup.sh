@@ -13,7 +13,7 @@ pick_python() {
   if [ -n "${PYTHON:-}" ]; then echo "$PYTHON"; return; fi
   for p in python3.11 python3.12 python3; do
     if command -v "$p" >/dev/null 2>&1; then
-      v=$("$p" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+      v=$("$p" -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null) || continue
       case "$v" in 3.11|3.12) echo "$p"; return;; esac
     fi
   done

@@ -21,6 +21,8 @@ setup(
     entry_points={
         "console_scripts": [
             "gm-data = gm_estimator.data.corpus:main",
+            "gm-train-cvae = gm_estimator.cvae.train:main",
+            "gm-eval-cvae = gm_estimator.cvae.evaluate:main",
         ],
     },
 )

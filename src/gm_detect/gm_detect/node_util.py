@@ -2,12 +2,13 @@
 ranges, and a counter that logs each kind of problem once."""
 from __future__ import annotations
 
+import sys
 import threading
 from collections import Counter
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
-__all__ = ["declare", "ProblemCounter"]
+__all__ = ["declare", "ProblemCounter", "log_final"]
 
 
 def declare(node, name: str, default, description: str, *, lo=None, hi=None, choices=None,
@@ -63,3 +64,12 @@ class ProblemCounter:
     def total(self) -> int:
         with self._lock:
             return sum(self._counts.values())
+
+
+def log_final(node, text: str) -> None:
+    """Log at shutdown: via the node's logger while its context is alive, else to stderr
+    (after Ctrl-C rclpy has already shut the context down and /rosout is gone)."""
+    if node.context.ok():
+        node.get_logger().info(text)
+    else:
+        print(f"[{node.get_name()}] {text}", file=sys.stderr)

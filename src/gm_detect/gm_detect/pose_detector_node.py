@@ -28,6 +28,7 @@ counted, and the frame skipped; the node never dies of its input. Counters are p
 """
 from __future__ import annotations
 
+import sys
 import threading
 from collections import deque
 
@@ -43,7 +44,7 @@ from gm_msgs.msg import Keypoints2D, LocalPose3D
 
 from .image_codec import CorruptImage, UnsupportedEncoding, compressed_to_bgr, image_to_bgr
 from .messages import make_keypoints2d, make_local_pose3d
-from .node_util import ProblemCounter, declare
+from .node_util import ProblemCounter, declare, log_final
 
 NODE_NAME = "pose_detector"
 MODES = ("live", "bag")
@@ -278,7 +279,7 @@ class PoseDetectorNode(Node):
                 self._stop = True
                 self._cv.notify()
             self._worker.join(timeout=5.0)
-        self.get_logger().info(f"counters: {self.all_counts()}")
+        log_final(self, f"counters: {self.all_counts()}")
         close = getattr(self.detector, "close", None)
         if close is not None:
             close()
@@ -287,7 +288,12 @@ class PoseDetectorNode(Node):
 
 def main(args=None) -> None:
     rclpy.init(args=args)
-    node = PoseDetectorNode()
+    try:
+        node = PoseDetectorNode()
+    except (ValueError, RuntimeError) as e:  # bad parameter, model not shipped: one line, exit 1
+        print(f"gm-pose-detector: error: {e}", file=sys.stderr)
+        rclpy.try_shutdown()
+        sys.exit(1)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -26,6 +26,7 @@ dropped and counted.
 """
 from __future__ import annotations
 
+import sys
 import threading
 
 import numpy as np
@@ -40,7 +41,7 @@ from std_msgs.msg import Header
 from gm_msgs.msg import GroundTruthBody, Keypoints2D, LocalPose3D
 
 from .messages import make_keypoints2d, make_local_pose3d
-from .node_util import ProblemCounter, declare
+from .node_util import ProblemCounter, declare, log_final
 from .simulated import LEFT_HIP, RIGHT_HIP, NoiseParams, SimulatedDetector, project_to_camera
 
 NODE_NAME = "simulated_detector"
@@ -226,13 +227,18 @@ class SimulatedDetectorNode(Node):
 
 def main(args=None) -> None:
     rclpy.init(args=args)
-    node = SimulatedDetectorNode()
+    try:
+        node = SimulatedDetectorNode()
+    except (ValueError, RuntimeError) as e:  # bad parameter, keypoint mapping missing: exit 1
+        print(f"gm-simulated-detector: error: {e}", file=sys.stderr)
+        rclpy.try_shutdown()
+        sys.exit(1)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.get_logger().info(f"counters: {node.stats} problems: {node.problems.counts()}")
+        log_final(node, f"counters: {node.stats} problems: {node.problems.counts()}")
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

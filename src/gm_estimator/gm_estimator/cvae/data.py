@@ -5,11 +5,12 @@ Sources (``load_clips``):
 * a directory of BVH files (the shared CMU mocap): every clip is retargeted onto the skeleton with
   ``body.retarget.retarget_bvh`` and cached as one ``.pt`` file under ``/tmp/gm_corpus/`` (never in
   the repo);
-* a corpus file / folder of ``Motion`` npz files written by ``gm-data`` (one npz per clip, or an npz
-  holding several clips is not assumed: a folder of ``*.npz`` is read clip by clip);
+* a ``gm-data build`` corpus npz (preferred: its train/val split is used), a single ``Motion`` npz or a
+  folder of them;
 * ``procedural`` (or ``procedural:N``): N walking / box-step clips from ``body.procedural`` (tests).
 
-Split: by **subject** (``VAL_SUBJECTS``), so no take of a validation performer is seen in training;
+Split: the corpus' own split when it has one (``gm-data``: val subjects 07 and 36), otherwise by
+**subject** (``VAL_SUBJECTS``), so no take of a validation performer is seen in training;
 augmented copies (mirror, speed) are made of training clips only.
 
 Per clip we keep (frames 1..T-1 of a T-frame clip, i.e. the egocentric frames of 5.4.1):
@@ -133,6 +134,11 @@ def load_clips(source: str | Path, progress: bool = True) -> list[Clip]:
             return _bvh_clips(p, progress)
         return [_from_motion(Motion.load(f)) for f in sorted(p.rglob("*.npz"))]
     if p.suffix == ".npz":
+        with np.load(p, allow_pickle=False) as z:
+            is_corpus = "clip_start" in z.files
+        if is_corpus:  # gm-data build output: all clips + their train/val split (meta["split"])
+            from ..data.corpus import load_corpus
+            return [_from_motion(m) for m in load_corpus(p)]
         return [_from_motion(Motion.load(p))]
     if p.suffix == ".pt":
         return [Clip(**d) if isinstance(d, dict) else d for d in torch.load(p, weights_only=False)]

@@ -1,0 +1,226 @@
+"""``gm-eval-cvae``: validation figures of the motion cVAE on the held-out subjects.
+
+Metrics (all on the corpus' val split, never on augmented copies):
+
+* one-step reconstruction: z = posterior mean mu_q(x_{t-1}, x_t), x_hat_t = d(x_{t-1}, z) from the
+  true previous state; root-relative joint error = mean per-joint distance (mm) between the FK of
+  x_hat's rotations in the heading frame (clip's beta) and the true root-relative joints (23 joints).
+  Contact F1 (both feet pooled, p > 0.5) and step-plane accuracy of the decoder heads, same pass.
+* rollouts from the *prior* (z_t ~ p(z | x_{t-1})), 2 s and 10 s, from val start states every
+  ``START_STRIDE_S``: fraction finite; pelvis height above its lowest joint within the range seen in
+  the training data (+- HEIGHT_MARGIN_M); foot skating during predicted contacts = horizontal
+  displacement of a foot joint from t-1 to t while its contact prob > 0.5 (cm per frame, and summed
+  per contact segment); contact self-consistency F1 (predicted vs detected from the rollout's own
+  joints); |root z drift| at the end.
+The same skating numbers on the ground-truth val motion (true labels) are printed for reference.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..body.contacts import C_FC, detect_contacts
+from ..body.egocentric import FEATURE_SLICES, InitialState, NUM_LOCAL
+from ..body.skeleton import SkeletonModel
+from ..body.topology import FOOT_JOINTS, PARENTS
+from . import data as D
+from .rollout import load_pretrained, sample_prior
+from .train import heading_joints
+
+START_STRIDE_S = 2.0
+ROLLOUT_SECONDS = (2.0, 10.0)
+PLOT_SECONDS = 5.0
+HEIGHT_MARGIN_M = 0.05
+MAX_STARTS = 48
+SEED = 0
+
+
+def _f1(pred: np.ndarray, true: np.ndarray) -> float:
+    tp = float((pred & true).sum())
+    fp = float((pred & ~true).sum())
+    fn = float((~pred & true).sum())
+    return 2 * tp / max(2 * tp + fp + fn, 1.0)
+
+
+def pelvis_above_lowest(joints: np.ndarray) -> np.ndarray:
+    """(..., 24, 3) -> (...) pelvis z minus the lowest joint z, m."""
+    return joints[..., 0, 2] - joints[..., 2].min(-1)
+
+
+def skating(joints: np.ndarray, contact: np.ndarray, fps: float = 30.0) -> tuple[float, float]:
+    """Foot slide during contact. joints (T, 24, 3), contact (T, 2) bool, contact[t] = static t-1 -> t.
+
+    Returns (mean horizontal displacement per contact frame, cm; mean summed slide per contact
+    segment, cm). Frame 0 is skipped (no previous frame).
+    """
+    per_frame, per_seg = [], []
+    for s, fj in enumerate(FOOT_JOINTS):
+        d = np.linalg.norm(joints[1:, fj, :2] - joints[:-1, fj, :2], axis=-1) * 100.0
+        c = contact[1:, s]
+        per_frame.append(d[c])
+        seg = 0.0
+        for t in range(len(c)):
+            if c[t]:
+                seg += d[t]
+            if seg > 0 and (not c[t] or t == len(c) - 1):
+                per_seg.append(seg)
+                seg = 0.0
+    pf = np.concatenate(per_frame)
+    return (float(pf.mean()) if len(pf) else 0.0, float(np.mean(per_seg)) if per_seg else 0.0)
+
+
+@torch.no_grad()
+def one_step(model, clips, sk) -> dict:
+    errs, cp, ct, sp, st = [], [], [], [], []
+    for c in clips:
+        x = c.feat[None]
+        mu, _ = model.posterior(x[:, :-1], x[:, 1:])
+        xh, cl, pl = model.decode(x[:, :-1], mu)
+        jr = x[:, 1:, FEATURE_SLICES["joints_rel"]].reshape(1, -1, NUM_LOCAL, 3)
+        errs.append((heading_joints(sk, c.beta[None], xh) - jr).norm(dim=-1).flatten())
+        cp.append((torch.sigmoid(cl[0]) > 0.5).numpy()); ct.append(c.contact[1:].numpy() > 0.5)
+        sp.append((torch.sigmoid(pl[0]) > 0.5).numpy()); st.append(c.plane[1:].numpy() > 0.5)
+    e = torch.cat(errs).numpy() * 1000.0
+    cp, ct, sp, st = map(np.concatenate, (cp, ct, sp, st))
+    return {"joint_error_mm": float(e.mean()), "joint_error_p95_mm": float(np.percentile(e, 95)),
+            "contact_f1": _f1(cp, ct), "step_plane_acc": float((sp == st).mean()),
+            "step_plane_frac_true": float(st.mean())}
+
+
+def start_states(clips, steps: int, stride: int, max_starts: int = MAX_STARTS):
+    """(x0 (N, F), InitialState, beta (N, K), names) of val start frames with ``steps`` of room."""
+    xs, rr, rt, lr, beta, names = [], [], [], [], [], []
+    for c in clips:
+        for s in range(0, c.feat.shape[0] - 1, stride):
+            f = s + 1  # egocentric index s describes clip frame s + 1
+            xs.append(c.feat[s]); rr.append(c.local_rot[f, 0]); rt.append(c.root_trans[f])
+            lr.append(c.local_rot[f, 1:]); beta.append(c.beta); names.append(f"{c.name}@{f}")
+    idx = np.linspace(0, len(xs) - 1, min(max_starts, len(xs))).round().astype(int)
+    st = lambda v: torch.stack([v[i] for i in idx])  # noqa: E731
+    return st(xs), InitialState(st(rr), st(rt), st(lr)), st(beta), [names[i] for i in idx]
+
+
+@torch.no_grad()
+def prior_rollouts(model, clips, seconds: float, h_range, fps: float = 30.0) -> tuple[dict, object]:
+    steps = int(round(seconds * fps))
+    x0, ini, beta, names = start_states(clips, steps, int(START_STRIDE_S * fps))
+    g = torch.Generator().manual_seed(SEED)
+    r = sample_prior(model, x0, ini, steps, generator=g, beta=beta)
+    J = r.joints.numpy()
+    finite = np.isfinite(J).all(axis=(1, 2, 3))
+    h = pelvis_above_lowest(J[finite])
+    in_range = ((h >= h_range[0] - HEIGHT_MARGIN_M) & (h <= h_range[1] + HEIGHT_MARGIN_M)).mean()
+    pf, ps, f1 = [], [], []
+    for b in np.nonzero(finite)[0]:
+        pc = r.contact_prob[b].numpy() > 0.5
+        a, s = skating(J[b], pc, fps)
+        pf.append(a); ps.append(s)
+        det = detect_contacts(J[b], fps=fps).in_contact  # forward difference -> shift to t-1 -> t
+        f1.append(_f1(pc[1:], det[:-1]))
+    drift = np.abs(r.root_trans[:, -1, 2] - r.root_trans[:, 0, 2]).numpy()[finite]
+    return {"n": int(len(finite)), "finite_frac": float(finite.mean()), "height_in_range_frac": float(in_range),
+            "pelvis_height_min_m": float(h.min()) if h.size else math.nan,
+            "pelvis_height_max_m": float(h.max()) if h.size else math.nan,
+            "skate_cm_per_frame": float(np.mean(pf)), "skate_cm_per_contact": float(np.mean(ps)),
+            "contact_self_f1": float(np.mean(f1)), "root_z_drift_m": float(drift.mean()),
+            "contact_frac": float(r.contact_prob.gt(0.5).float().mean())}, r
+
+
+def plot_rollouts(r, path_dir: Path, n: int = 3, every: int = 6) -> list[str]:
+    """Side (x-z) and top (x-y) stick figures of the first n rollouts, one pose every ``every`` frames."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    path_dir.mkdir(parents=True, exist_ok=True)
+    out = []
+    J = r.joints.numpy()
+    idx = np.linspace(0, J.shape[0] - 1, n).round().astype(int)
+    for k, b in enumerate(idx):
+        j = J[b]
+        fig, ax = plt.subplots(1, 2, figsize=(12, 5))
+        T = j.shape[0]
+        for t in range(0, T, every):
+            col = plt.cm.viridis(t / max(T - 1, 1))
+            for c, p in enumerate(PARENTS):
+                if p < 0:
+                    continue
+                ax[0].plot(j[t, [p, c], 0], j[t, [p, c], 2], color=col, lw=1)
+                ax[1].plot(j[t, [p, c], 0], j[t, [p, c], 1], color=col, lw=1)
+        for s, fj in enumerate(FOOT_JOINTS):
+            on = r.contact_prob[b, :, s].numpy() > 0.5
+            ax[1].scatter(j[on, fj, 0], j[on, fj, 1], s=4, c="r" if s else "b")
+        ax[0].set_title("side view (x-z), colour = time"); ax[0].set_aspect("equal"); ax[0].set_xlabel("x m")
+        ax[0].set_ylabel("z m")
+        ax[1].set_title("top view (x-y); dots = predicted contacts (b=left, r=right)"); ax[1].set_aspect("equal")
+        ax[1].set_xlabel("x m"); ax[1].set_ylabel("y m")
+        fig.suptitle(f"prior rollout {k}: {T / 30.0:.0f} s")
+        fig.tight_layout()
+        p = path_dir / f"rollout_{k}.png"
+        fig.savefig(p, dpi=80)
+        plt.close(fig)
+        out.append(str(p))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="gm-eval-cvae", description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True, help="corpus (gm-data build output) or BVH folder")
+    ap.add_argument("--weights", default=None, help="default: the shipped cvae/weights/cvae.pt")
+    ap.add_argument("--json", default="/tmp/gm_cvae_eval/eval.json")
+    ap.add_argument("--plots", default="/tmp/gm_cvae_eval/rollouts")
+    ap.add_argument("--threads", type=int, default=2)
+    a = ap.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    t0 = time.time()
+    model = load_pretrained(a.weights)
+    clips = D.load_clips(a.data)
+    train, val = D.split_clips(clips)
+    val = [D.add_features(c) for c in val if c.num_frames >= D.MIN_CLIP_FRAMES]
+    h_all = np.concatenate([pelvis_above_lowest(c.joints.numpy()) for c in train])
+    h_range = (float(h_all.min()), float(h_all.max()))
+    sk = SkeletonModel()
+    res = {"weights": str(a.weights or "shipped"), "val_clips": D.clip_list(val),
+           "train_pelvis_height_range_m": h_range, "one_step": one_step(model, val, sk)}
+    gt_pf, gt_ps = zip(*[skating(c.joints.numpy(), np.concatenate([c.contact[:1].numpy(), c.contact.numpy()]) > 0.5)
+                         for c in val])
+    res["gt_skate_cm_per_frame"] = float(np.mean(gt_pf))
+    res["gt_skate_cm_per_contact"] = float(np.mean(gt_ps))
+    for s in ROLLOUT_SECONDS:
+        res[f"prior_{s:g}s"], _ = prior_rollouts(model, val, s, h_range)
+    _, r5 = prior_rollouts(model, val, PLOT_SECONDS, h_range)
+    res["plots"] = plot_rollouts(r5, Path(a.plots))
+    res["eval_seconds"] = time.time() - t0
+    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.json).write_text(json.dumps(res, indent=1))
+
+    o = res["one_step"]
+    rows = [("one-step root-rel. joint error (mm)", o["joint_error_mm"], "< 10"),
+            ("one-step joint error p95 (mm)", o["joint_error_p95_mm"], ""),
+            ("contact F1 (one-step, val labels)", o["contact_f1"], ">= 0.9"),
+            ("step-plane accuracy (one-step)", o["step_plane_acc"], ">= 0.9"),
+            ("  (fraction S=1 in val labels)", o["step_plane_frac_true"], "")]
+    for s in ROLLOUT_SECONDS:
+        p = res[f"prior_{s:g}s"]
+        rows += [(f"prior {s:g} s: finite fraction", p["finite_frac"], "1"),
+                 (f"prior {s:g} s: pelvis height in data range", p["height_in_range_frac"], "1"),
+                 (f"prior {s:g} s: foot skate (cm/frame in contact)", p["skate_cm_per_frame"], "< 2"),
+                 (f"prior {s:g} s: foot skate (cm per contact)", p["skate_cm_per_contact"], ""),
+                 (f"prior {s:g} s: contact self-consistency F1", p["contact_self_f1"], ""),
+                 (f"prior {s:g} s: |root z drift| at end (m)", p["root_z_drift_m"], "")]
+    rows += [("GT val: foot skate (cm/frame in contact)", res["gt_skate_cm_per_frame"], "ref"),
+             ("GT val: foot skate (cm per contact)", res["gt_skate_cm_per_contact"], "ref")]
+    print(f"{'metric':52s} {'value':>10s}  target")
+    for name, v, tgt in rows:
+        print(f"{name:52s} {v:10.3f}  {tgt}")
+    print(f"json: {a.json}; plots: {', '.join(res['plots'])}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
