@@ -90,6 +90,8 @@ def one_step(model, clips, sk) -> dict:
     cp, ct, sp, st = map(np.concatenate, (cp, ct, sp, st))
     return {"joint_error_mm": float(e.mean()), "joint_error_p95_mm": float(np.percentile(e, 95)),
             "contact_f1": _f1(cp, ct), "step_plane_acc": float((sp == st).mean()),
+            "step_plane_balanced_acc": 0.5 * (float(sp[st].mean()) if st.any() else 1.0)
+            + 0.5 * (float((~sp[~st]).mean()) if (~st).any() else 1.0),
             "step_plane_frac_true": float(st.mean())}
 
 

@@ -94,7 +94,10 @@ def features_to_world(features: torch.Tensor, initial: ego.InitialState, beta: O
     root_rot, root_trans, _ = ego.deegocentrize(initial, st)
     loc = ego.from_features(features, fps=fps).local_rot  # (B, T+1, 23, 3, 3)
     if initial.local_rot is not None:
-        loc = torch.cat([initial.local_rot[:, None].to(loc), loc[:, 1:]], 1)
+        il = initial.local_rot
+        if il.shape[-3] == loc.shape[-3] + 1:  # (B, 24, 3, 3) Motion convention: drop the root entry
+            il = il[..., 1:, :, :]
+        loc = torch.cat([il[:, None].to(loc), loc[:, 1:]], 1)
     local_rot = torch.cat([root_rot[:, :, None], loc], 2)
     sk = skeleton or default_skeleton(features.device, features.dtype)
     if beta is None:
@@ -113,7 +116,7 @@ def rollout(model: MotionCVAE, x0_features: torch.Tensor, initial: ego.InitialSt
         x0_features: (B, F) egocentric features of frame 0 incl. joints (``to_features(egocentrize(..))``
             of the clip, the entry for frame 0, i.e. its motion relative to the frame before).
         initial: absolute pose of frame 0, batched: root_rot (B, 3, 3), root_trans (B, 3) m, optional
-            local_rot (B, 23, 3, 3).
+            local_rot (B, 23, 3, 3) (or (B, 24, 3, 3) with the root first, Motion convention).
         z: (B, T, D) latents, one per decoded frame.
         fixed_ground: must equal the model's training variant (see ``CVAEConfig.fixed_ground``).
         beta: (B, K) body shape for the FK of ``joints``; default the template (zeros).
