@@ -1,0 +1,5 @@
+"""Motion cVAE prior (thesis 5.4, HuMoR-style): model, rollouts (the estimator's API), training, evaluation.
+
+API: ``from gm_estimator.cvae.rollout import load_pretrained, rollout, encode_sequence, sample_prior, Rollout``.
+Commands: ``gm-train-cvae``, ``gm-eval-cvae``. Shipped weights and model card: ``cvae/weights/``.
+"""

@@ -38,6 +38,7 @@ ROLLOUT_SECONDS = (2.0, 10.0)
 PLOT_SECONDS = 5.0
 HEIGHT_MARGIN_M = 0.05
 MAX_STARTS = 48
+LOW_TEMPERATURE = 0.5
 SEED = 0
 
 
@@ -109,11 +110,12 @@ def start_states(clips, steps: int, stride: int, max_starts: int = MAX_STARTS):
 
 
 @torch.no_grad()
-def prior_rollouts(model, clips, seconds: float, h_range, fps: float = 30.0) -> tuple[dict, object]:
+def prior_rollouts(model, clips, seconds: float, h_range, fps: float = 30.0,
+                   temperature: float = 1.0) -> tuple[dict, object]:
     steps = int(round(seconds * fps))
     x0, ini, beta, names = start_states(clips, steps, int(START_STRIDE_S * fps))
     g = torch.Generator().manual_seed(SEED)
-    r = sample_prior(model, x0, ini, steps, generator=g, beta=beta)
+    r = sample_prior(model, x0, ini, steps, generator=g, beta=beta, temperature=temperature)
     J = r.joints.numpy()
     finite = np.isfinite(J).all(axis=(1, 2, 3))
     h = pelvis_above_lowest(J[finite])
@@ -195,6 +197,9 @@ def main(argv=None) -> int:
     res["gt_skate_cm_per_contact"] = float(np.mean(gt_ps))
     for s in ROLLOUT_SECONDS:
         res[f"prior_{s:g}s"], _ = prior_rollouts(model, val, s, h_range)
+    # Reference only: latents drawn at half the prior's std (a common sampling temperature).
+    res[f"prior_{ROLLOUT_SECONDS[-1]:g}s_temp{LOW_TEMPERATURE:g}"], _ = prior_rollouts(
+        model, val, ROLLOUT_SECONDS[-1], h_range, temperature=LOW_TEMPERATURE)
     _, r5 = prior_rollouts(model, val, PLOT_SECONDS, h_range)
     res["plots"] = plot_rollouts(r5, Path(a.plots))
     res["eval_seconds"] = time.time() - t0
@@ -206,6 +211,7 @@ def main(argv=None) -> int:
             ("one-step joint error p95 (mm)", o["joint_error_p95_mm"], ""),
             ("contact F1 (one-step, val labels)", o["contact_f1"], ">= 0.9"),
             ("step-plane accuracy (one-step)", o["step_plane_acc"], ">= 0.9"),
+            ("  step-plane balanced accuracy", o["step_plane_balanced_acc"], ""),
             ("  (fraction S=1 in val labels)", o["step_plane_frac_true"], "")]
     for s in ROLLOUT_SECONDS:
         p = res[f"prior_{s:g}s"]
@@ -215,6 +221,13 @@ def main(argv=None) -> int:
                  (f"prior {s:g} s: foot skate (cm per contact)", p["skate_cm_per_contact"], ""),
                  (f"prior {s:g} s: contact self-consistency F1", p["contact_self_f1"], ""),
                  (f"prior {s:g} s: |root z drift| at end (m)", p["root_z_drift_m"], "")]
+    p = res[f"prior_{ROLLOUT_SECONDS[-1]:g}s_temp{LOW_TEMPERATURE:g}"]
+    rows += [(f"prior {ROLLOUT_SECONDS[-1]:g} s, temperature {LOW_TEMPERATURE:g}: skate (cm/frame)",
+              p["skate_cm_per_frame"], "ref"),
+             (f"prior {ROLLOUT_SECONDS[-1]:g} s, temperature {LOW_TEMPERATURE:g}: |root z drift| (m)",
+              p["root_z_drift_m"], "ref"),
+             (f"prior {ROLLOUT_SECONDS[-1]:g} s, temperature {LOW_TEMPERATURE:g}: contact self-F1",
+              p["contact_self_f1"], "ref")]
     rows += [("GT val: foot skate (cm/frame in contact)", res["gt_skate_cm_per_frame"], "ref"),
              ("GT val: foot skate (cm per contact)", res["gt_skate_cm_per_contact"], "ref")]
     print(f"{'metric':52s} {'value':>10s}  target")

@@ -16,7 +16,7 @@ Sizes (``CVAEConfig``): latent 48 (HuMoR's size; the thesis uses 24 -- 48 keeps 
 reconstruction under 1 cm, and the latent count costs nothing in the estimator's optimiser), encoder
 and prior 2 x 256, decoder 3 x 384 with z re-injected at every layer (HuMoR's decoder does the same so
 that the latent is not washed out by the state). At batch 1 a decoder step is ~10 small matmuls, so a
-60-step rollout + backward is dominated by per-op overhead (~0.1 s on one CPU core, see
+60-step rollout + backward + Adam step is dominated by per-op overhead (0.14 s on one CPU core, see
 ``bench/cvae/bench_rollout.py``), not by width; 384 was the largest width that did not slow training on
 the 2-core machine noticeably.
 
