@@ -1,40 +1,13 @@
-"""Small rclpy helpers shared by the detector nodes: typed parameters with descriptions and
-ranges, and a counter that logs each kind of problem once."""
+"""Small helpers shared by the detector nodes: a counter that logs each kind of problem once,
+and a logger that still works after shutdown. (Parameters: gm_estimator.ros_runtime.declare.)"""
 from __future__ import annotations
 
 import sys
 import threading
 from collections import Counter
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
-__all__ = ["declare", "ProblemCounter", "log_final"]
-
-
-def declare(node, name: str, default, description: str, *, lo=None, hi=None, choices=None,
-            read_only: bool = True):
-    """Declare a parameter with a description (and a range or choices) and return its value.
-
-    ``lo``/``hi``: inclusive range (int or float, by the default's type). ``choices``: allowed
-    strings, listed in the description and checked here (ROS has no string enum descriptor).
-    Read-only by default: the nodes read parameters once at start.
-    """
-    desc = description
-    if choices:
-        desc += f" One of: {', '.join(choices)}."
-    d = ParameterDescriptor(description=desc, read_only=read_only)
-    if lo is not None and hi is not None:
-        if isinstance(default, bool):
-            raise TypeError("ranges do not apply to bools")
-        if isinstance(default, int):
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
-        else:
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
-                                                         step=0.0)]
-    value = node.declare_parameter(name, default, d).value
-    if choices and value not in choices:
-        raise ValueError(f"parameter {name}={value!r} must be one of {list(choices)}")
-    return value
+__all__ = ["ProblemCounter", "log_final"]
 
 
 class ProblemCounter:

@@ -32,19 +32,18 @@ import sys
 import threading
 from collections import deque
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
                        qos_profile_sensor_data)
 from sensor_msgs.msg import CompressedImage, Image
 
+from gm_estimator.ros_runtime import declare, run_main
 from gm_msgs.msg import Keypoints2D, LocalPose3D
 
 from .image_codec import CorruptImage, UnsupportedEncoding, compressed_to_bgr, image_to_bgr
 from .messages import make_keypoints2d, make_local_pose3d
-from .node_util import ProblemCounter, declare, log_final
+from .node_util import ProblemCounter, log_final
 
 NODE_NAME = "pose_detector"
 MODES = ("live", "bag")
@@ -80,16 +79,16 @@ class PoseDetectorNode(Node):
                                     "gm_msgs/LocalPose3D output topic.")
         p["model_complexity"] = declare(self, "model_complexity", 1, "BlazePose model: 0 lite, "
                                         "1 full, 2 heavy (only models shipped in the mediapipe "
-                                        "wheel work offline; 0.10.14 ships 1).", lo=0, hi=2)
+                                        "wheel work offline; 0.10.14 ships 1).", low=0, high=2)
         p["min_confidence"] = declare(self, "min_confidence", 0.0, "Landmarks with visibility "
                                       "below this are published with confidence 0 (missing).",
-                                      lo=0.0, hi=1.0)
+                                      low=0.0, high=1.0)
         p["min_detection_confidence"] = declare(self, "min_detection_confidence", 0.5,
                                                 "MediaPipe person-detection threshold.",
-                                                lo=0.0, hi=1.0)
+                                                low=0.0, high=1.0)
         p["min_tracking_confidence"] = declare(self, "min_tracking_confidence", 0.5,
                                                "MediaPipe landmark-tracking threshold (video).",
-                                               lo=0.0, hi=1.0)
+                                               low=0.0, high=1.0)
         p["static_image_mode"] = declare(self, "static_image_mode", False, "true: detect afresh "
                                          "on every image (unrelated images); false: track "
                                          "through the video.")
@@ -100,12 +99,12 @@ class PoseDetectorNode(Node):
                                           "round((stamp - first stamp) * nominal_fps).",
                                           choices=FRAME_INDEX_SOURCES)
         p["nominal_fps"] = declare(self, "nominal_fps", 30.0, "Frame rate for "
-                                   "frame_index_source=stamp.", lo=0.1, hi=1000.0)
+                                   "frame_index_source=stamp.", low=0.1, high=1000.0)
         p["max_latency_s"] = declare(self, "max_latency_s", 0.0, "Live mode: drop frames whose "
                                      "stamp is older than this by the node clock (0 = off; needs "
-                                     "synchronised clocks or use_sim_time).", lo=0.0, hi=60.0)
+                                     "synchronised clocks or use_sim_time).", low=0.0, high=60.0)
         p["stats_period_s"] = declare(self, "stats_period_s", 5.0, "Period of the /diagnostics "
-                                      "counters (0 = off).", lo=0.0, hi=3600.0)
+                                      "counters (0 = off).", low=0.0, high=3600.0)
 
         if detector is None:
             from .blazepose import BlazePoseDetector  # lazy: mediapipe import is slow
@@ -286,23 +285,10 @@ class PoseDetectorNode(Node):
         return super().destroy_node()
 
 
-def main(args=None) -> None:
-    rclpy.init(args=args)
-    try:
-        node = PoseDetectorNode()
-    except (ValueError, RuntimeError) as e:  # bad parameter, model not shipped: one line, exit 1
-        print(f"gm-pose-detector: error: {e}", file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(1)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+def main(args=None) -> int:
+    # Bad parameters or a model the wheel does not ship: one line, exit 1.
+    return run_main("gm-pose-detector", PoseDetectorNode, args, error_code=1)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -30,18 +30,17 @@ import sys
 import threading
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Header
 
+from gm_estimator.ros_runtime import declare, run_main
 from gm_msgs.msg import GroundTruthBody, Keypoints2D, LocalPose3D
 
 from .messages import make_keypoints2d, make_local_pose3d
-from .node_util import ProblemCounter, declare, log_final
+from .node_util import ProblemCounter, log_final
 from .simulated import LEFT_HIP, RIGHT_HIP, NoiseParams, SimulatedDetector, project_to_camera
 
 NODE_NAME = "simulated_detector"
@@ -105,10 +104,10 @@ class SimulatedDetectorNode(Node):
         defaults = NoiseParams()
         values = {}
         for name, (lo, hi, doc) in _NOISE_PARAM_DOCS.items():
-            values[name] = declare(self, name, getattr(defaults, name), doc, lo=lo, hi=hi)
+            values[name] = declare(self, name, getattr(defaults, name), doc, low=lo, high=hi)
         self.noise = NoiseParams(**values)
         seed = declare(self, "seed", 0, "Noise seed; with frame_index it fixes every draw.",
-                       lo=0, hi=2**31 - 1)
+                       low=0, high=2**31 - 1)
         self.core = SimulatedDetector(self.noise, seed)
         body_topic = declare(self, "body_topic", "/gt/body", "gm_msgs/GroundTruthBody input.")
         pose_topic = declare(self, "camera_pose_topic", "/gt/camera_pose",
@@ -119,9 +118,9 @@ class SimulatedDetectorNode(Node):
                            "gm_msgs/Keypoints2D output.")
         p3_topic = declare(self, "pose3d_topic", "/detections/pose3d", "gm_msgs/LocalPose3D output.")
         self.tol_ns = int(declare(self, "stamp_tolerance_s", 0.001, "Max stamp difference of a "
-                                  "matched body and camera pose.", lo=0.0, hi=1.0) * _NS)
+                                  "matched body and camera pose.", low=0.0, high=1.0) * _NS)
         self.max_buffer = declare(self, "max_buffer", 300, "Unmatched messages kept per input.",
-                                  lo=1, hi=100000)
+                                  low=1, high=100000)
         self.landmark_fn = landmark_fn or _default_landmark_fn()
         self.problems = ProblemCounter(self.get_logger())
         self.stats = dict(published=0, published_no_person=0, dropped_unmatched=0)
@@ -225,24 +224,11 @@ class SimulatedDetectorNode(Node):
         self.stats["published" if det.person_detected else "published_no_person"] += 1
 
 
-def main(args=None) -> None:
-    rclpy.init(args=args)
-    try:
-        node = SimulatedDetectorNode()
-    except (ValueError, RuntimeError) as e:  # bad parameter, keypoint mapping missing: exit 1
-        print(f"gm-simulated-detector: error: {e}", file=sys.stderr)
-        rclpy.try_shutdown()
-        sys.exit(1)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        log_final(node, f"counters: {node.stats} problems: {node.problems.counts()}")
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+def main(args=None) -> int:
+    # Bad parameters or a missing keypoint mapping: one line, exit 1.
+    return run_main("gm-simulated-detector", SimulatedDetectorNode, args, error_code=1,
+                    on_shutdown=lambda n: log_final(n, f"counters: {n.stats} problems: {n.problems.counts()}"))
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -17,9 +17,17 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 
-def declare(node: Node, name: str, default, description: str, *, low=None, high=None,
-            read_only: bool = False):
-    """Declare a parameter with a description (and a numeric range) and return its value."""
+def declare(node: Node, name: str, default, description: str, *, low=None, high=None, choices=None,
+            read_only: bool = True):
+    """Declare a parameter with a description and return its value.
+
+    ``low``/``high``: inclusive numeric range (int or float, by the default's type).
+    ``choices``: allowed strings, listed in the description and checked here (ROS has no string
+    enum descriptor). Read-only by default: gm's nodes read their parameters once at start.
+    An empty list default is declared as a string array.
+    """
+    if choices:
+        description += f" One of: {', '.join(choices)}."
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if low is not None or high is not None:
         if isinstance(default, bool):
@@ -36,8 +44,10 @@ def declare(node: Node, name: str, default, description: str, *, low=None, high=
             return list(node.get_parameter(name).value)
         except ParameterUninitializedException:
             return []
-    node.declare_parameter(name, default, desc)
-    return node.get_parameter(name).value
+    value = node.declare_parameter(name, default, desc).value
+    if choices and value not in choices:
+        raise ValueError(f"parameter {name}={value!r} must be one of {list(choices)}")
+    return value
 
 
 class _Terminated(Exception):
@@ -82,6 +92,20 @@ def run_node(make_node: Callable[[], Node], args=None, on_shutdown: Callable[[No
         if rclpy.ok():
             rclpy.try_shutdown()
     return code
+
+
+def run_main(prog: str, make_node: Callable[[], Node], args=None, *,
+             errors: tuple[type[BaseException], ...] = (ValueError, RuntimeError), error_code: int = 2,
+             on_shutdown: Callable[[Node], None] | None = None,
+             done: Callable[[Node], bool] | None = None) -> int:
+    """A node's console entry: `run_node`, with the errors a user can cause while the node starts
+    (bad parameters, a missing bag, a model that is not shipped) printed as one line
+    ``PROG: error: ...`` (no traceback) and returned as `error_code`."""
+    try:
+        return run_node(make_node, args, on_shutdown=on_shutdown, done=done)
+    except errors as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return error_code
 
 
 def import_message(msgtype: str):

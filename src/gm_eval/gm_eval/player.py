@@ -17,7 +17,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from gm_detect.bag import BagError, BagReader
-from gm_estimator.ros_runtime import declare, import_message, run_node
+from gm_estimator.ros_runtime import declare, import_message, run_main
 
 STATUS_PERIOD_S = 5.0
 ACK_TIMEOUT_S = 5.0  # per publisher, at the end of the bag
@@ -148,19 +148,8 @@ class BagPlayer(Node):
 
 
 def main(args=None) -> int:
-    holder = {}
-
-    def make():
-        holder["node"] = BagPlayer()
-        return holder["node"]
-
-    try:
-        return run_node(make, args, done=lambda n: n.done,
-                        on_shutdown=lambda n: n.reader.close())
-    except BagError as exc:
-        print(f"gm-player: error: {exc}", file=sys.stderr)
-        return 2
-
+    return run_main("gm-player", BagPlayer, args, errors=(BagError,), done=lambda n: n.done,
+                    on_shutdown=lambda n: n.reader.close())
 
 NODE = BagPlayer
 

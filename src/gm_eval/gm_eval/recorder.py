@@ -15,7 +15,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from gm_detect.bag import BagError, BagWriter
-from gm_estimator.ros_runtime import declare, import_message, run_node
+from gm_estimator.ros_runtime import declare, import_message, run_main
 
 DISCOVERY_PERIOD_S = 0.2
 
@@ -93,12 +93,8 @@ class BagRecorder(Node):
 
 
 def main(args=None) -> int:
-    try:
-        return run_node(BagRecorder, args, done=lambda n: n.done, on_shutdown=lambda n: n.close())
-    except BagError as exc:
-        print(f"gm-recorder: error: {exc}", file=sys.stderr)
-        return 2
-
+    return run_main("gm-recorder", BagRecorder, args, errors=(BagError,), done=lambda n: n.done,
+                    on_shutdown=lambda n: n.close())
 
 NODE = BagRecorder
 
