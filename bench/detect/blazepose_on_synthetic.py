@@ -15,7 +15,7 @@ import numpy as np
 from gm_detect.bag import BagReader
 from gm_detect.blazepose import BlazePoseDetector
 from gm_estimator.body.keypoints import BLAZEPOSE_JOINT_PAIRS
-from gm_estimator.geometry import quat_to_matrix
+from gm_estimator.geometry import pose_to_matrix
 
 
 def main():
@@ -42,8 +42,8 @@ def main():
             continue
         detected += 1
         K = np.asarray(f["/camera/camera_info"].k).reshape(3, 3)
-        p, q = f["/gt/camera_pose"].pose.position, f["/gt/camera_pose"].pose.orientation
-        R_wc, c = quat_to_matrix([q.x, q.y, q.z, q.w]), np.array([p.x, p.y, p.z])
+        T_wc = pose_to_matrix(f["/gt/camera_pose"].pose)
+        R_wc, c = T_wc[:3, :3], T_wc[:3, 3]
         joints = np.asarray(f["/gt/body"].joints).reshape(24, 3)
         pc = (joints - c) @ R_wc
         uv = (pc @ K.T)[:, :2] / pc[:, 2:3]

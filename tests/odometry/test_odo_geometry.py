@@ -5,7 +5,7 @@ from .odo_helpers import K_mat, project, scene_points
 from gm_odometry.eight_point import (decompose_essential, eight_point, essential_from_fundamental,
                                      essential_from_pose, rays, sampson_sq)
 from gm_odometry.homography import homography_dlt, rotation_from_homography, transfer_sq
-from gm_odometry.rotations import matrix_from_quat, quat_from_matrix
+from gm_estimator.geometry import matrix_to_quat, quat_to_matrix
 from gm_odometry.synthetic import angle_deg, rot, rotation_angle_deg
 
 
@@ -70,6 +70,6 @@ def test_homography_rotation_exact():
 
 def test_quaternion_roundtrip():
     for R in (np.eye(3), rot("x", 179.0), rot("y", -90.0) @ rot("z", 33.0)):
-        q = quat_from_matrix(R)
+        q = matrix_to_quat(R)
         assert abs(np.linalg.norm(q) - 1) < 1e-12 and q[3] >= 0
-        assert np.allclose(matrix_from_quat(q), R, atol=1e-12)
+        assert np.allclose(quat_to_matrix(q), R, atol=1e-12)

@@ -21,7 +21,7 @@ from sensor_msgs.msg import CompressedImage, Image  # noqa: E402
 
 from gm_odometry import synthetic as S  # noqa: E402
 from gm_odometry.odometry import delta_from_poses, focal_from_vfov  # noqa: E402
-from gm_odometry.rotations import matrix_from_quat, quat_from_matrix  # noqa: E402
+from gm_estimator.geometry import matrix_to_quat, quat_to_matrix  # noqa: E402
 
 N_FRAMES = 4
 IMG_TOPIC, DELTA_TOPIC = "/test_odo/image", "/test_odo/delta"
@@ -93,7 +93,7 @@ def test_node_round_trip(ros):
     for k, d in enumerate(sorted(deltas, key=lambda d: d.frame_index_b), start=1):
         assert (d.frame_index_a, d.frame_index_b) == (k - 1, k)
         assert d.model == CameraDelta.MODEL_HOMOGRAPHY and d.valid and not d.translation_known
-        R = matrix_from_quat([d.rotation.x, d.rotation.y, d.rotation.z, d.rotation.w])
+        R = quat_to_matrix([d.rotation.x, d.rotation.y, d.rotation.z, d.rotation.w])
         R_gt, _ = delta_from_poses(poses[k - 1], poses[k])
         assert S.rotation_angle_deg(R, R_gt) < 0.3
         assert d.window_id == 0 and d.iteration == 0
@@ -103,7 +103,7 @@ def test_node_round_trip(ros):
     for T in poses:
         p = Pose()
         p.position.x, p.position.y, p.position.z = (float(v) for v in T[:3, 3])
-        q = quat_from_matrix(T[:3, :3])
+        q = matrix_to_quat(T[:3, :3])
         p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = (float(v) for v in q)
         bt.camera_poses.append(p)
     pub_bias.publish(bt)

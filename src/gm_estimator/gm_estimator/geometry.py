@@ -55,6 +55,13 @@ def make_pose(R, t) -> np.ndarray:
     return T
 
 
+def pose_to_matrix(pose) -> np.ndarray:
+    """geometry_msgs/Pose (anything with .position.{x,y,z} and .orientation.{x,y,z,w}: rclpy or
+    rosbags) -> (4, 4) homogeneous transform."""
+    o, p = pose.orientation, pose.position
+    return make_pose(quat_to_matrix([o.x, o.y, o.z, o.w]), [p.x, p.y, p.z])
+
+
 def focal_from_vfov(vfov_deg: float, height_px: int) -> float:
     """Focal length in pixels of a camera with vertical field of view `vfov_deg`."""
     return 0.5 * height_px / math.tan(math.radians(vfov_deg) / 2)

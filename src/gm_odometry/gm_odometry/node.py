@@ -23,6 +23,7 @@ from typing import Dict, Optional
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
+from gm_estimator.geometry import matrix_to_quat, pose_to_matrix
 from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
@@ -35,7 +36,6 @@ from .features import FeatureParams
 from .image_decode import ImageDecodeError, decode_compressed, decode_image
 from .model_selection import SelectionParams
 from .odometry import Delta, OdometryParams, VisualOdometry
-from .rotations import matrix_from_pose, quat_from_matrix
 
 #: Bound of the index <-> stamp map (frames).
 _STAMP_MAP_SIZE = 2000
@@ -67,7 +67,7 @@ def delta_to_msg(d: Delta, frame_id: str) -> CameraDelta:
         m.stamp_a = d.stamp_a
     m.frame_index_a, m.frame_index_b = int(d.frame_index_a), int(d.frame_index_b)
     m.model, m.valid, m.translation_known, m.reason = int(d.model), bool(d.valid), bool(d.translation_known), d.reason
-    q = quat_from_matrix(d.R)
+    q = matrix_to_quat(d.R)
     m.rotation.x, m.rotation.y, m.rotation.z, m.rotation.w = (float(v) for v in q)
     m.translation.x, m.translation.y, m.translation.z = (float(v) for v in d.t)
     m.num_matches, m.num_inliers = int(d.num_matches), int(d.num_inliers)
@@ -219,7 +219,7 @@ class OdometryNode(Node):
         focal = float(msg.focal_px) if msg.focal_px > 0 else None
         if focal is not None and self._adopt_focal:
             self.vo.set_focal(focal)
-        poses = np.array([matrix_from_pose(p) for p in msg.camera_poses]).reshape(-1, 4, 4)
+        poses = np.array([pose_to_matrix(p) for p in msg.camera_poses]).reshape(-1, 4, 4)
         deltas = self.vo.rerun_biased(idx, poses, float(msg.bias_weight), focal, msg.window_id, msg.iteration)
         for d in deltas:
             d.stamp_a = d.stamp_a if isinstance(d.stamp_a, Time) else self._stamps.get(d.frame_index_a)
