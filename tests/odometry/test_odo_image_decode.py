@@ -37,7 +37,7 @@ def test_encodings(bgr):
 
 def test_bad_raw():
     with pytest.raises(ImageDecodeError) as e:
-        decode_image(SimpleNamespace(encoding="yuv422", height=2, width=2, step=4, is_bigendian=False, data=b"0" * 8))
+        decode_image(SimpleNamespace(encoding="bayer_rggb8", height=2, width=2, step=4, is_bigendian=False, data=b"0" * 8))
     assert e.value.kind.startswith("encoding")
     with pytest.raises(ImageDecodeError):
         decode_image(SimpleNamespace(encoding="mono8", height=4, width=4, step=4, is_bigendian=False, data=b"0" * 5))
@@ -55,3 +55,16 @@ def test_compressed(bgr):
     with pytest.raises(ImageDecodeError) as e:
         decode_compressed(SimpleNamespace(format="jpeg", data=b"\xff\xd8garbage"))
     assert e.value.kind == "corrupt"
+
+
+def test_yuv422_from_common_cameras_decodes_to_its_luma():
+    """Through the shared codec the odometry reads yuv422 (UYVY), which many USB cameras send."""
+    h, w = 4, 6
+    luma = np.arange(h * w, dtype=np.uint8).reshape(h, w) * 8 + 16
+    uyvy = np.empty((h, w * 2), np.uint8)
+    uyvy[:, 0::2] = 128  # U and V: no colour
+    uyvy[:, 1::2] = luma
+    msg = SimpleNamespace(encoding="yuv422", height=h, width=w, step=w * 2, is_bigendian=False, data=uyvy.tobytes())
+    # BT.601 video range: Y 16..235 spans grey 0..255.
+    expected = np.clip((luma.astype(float) - 16) * 255 / 219, 0, 255)
+    assert np.abs(decode_image(msg) - expected).max() <= 2

@@ -82,7 +82,7 @@ def test_node_round_trip(ros):
     # a corrupt JPEG and an unknown encoding are skipped (logged once), not counted as frames
     bad = CompressedImage(format="jpeg", data=b"\xff\xd8nonsense")
     pub_cmp.publish(bad)
-    weird = Image(encoding="yuv422", height=2, width=2, step=4, data=b"0" * 8)
+    weird = Image(encoding="bayer_rggb8", height=2, width=2, step=4, data=b"0" * 8)
     pub_img.publish(weird)
     f = focal_from_vfov(70.0, 960)
     imgs, poses = S.rotation_sequence(N_FRAMES, f)
@@ -116,4 +116,4 @@ def test_node_round_trip(ros):
     assert proc.poll() is None, "node died"
     proc.terminate()
     out, _ = proc.communicate(timeout=15)
-    assert "skipping bad image (corrupt)" in out and "skipping bad image (encoding:yuv422)" in out, out
+    assert "skipping bad image (corrupt)" in out and "skipping bad image (encoding:bayer_rggb8)" in out, out
