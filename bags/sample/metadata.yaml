@@ -8,12 +8,12 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 4500000000
     message_count: 546
-    path: sample.mcap
+    path: s2.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
   message_count: 546
   relative_file_paths:
-  - sample.mcap
+  - s2.mcap
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1700000000000000000

@@ -73,3 +73,16 @@ def test_quaternion_roundtrip():
         q = matrix_to_quat(R)
         assert abs(np.linalg.norm(q) - 1) < 1e-12 and q[3] >= 0
         assert np.allclose(quat_to_matrix(q), R, atol=1e-12)
+
+
+def test_singular_homography_hypothesis_has_infinite_error_not_an_exception():
+    """A degenerate minimal sample (collinear points) gives a rank-2 H; RANSAC must score it, not crash.
+    Regression: frame 14 of bags/sample raised LinAlgError('Singular matrix') inside the node."""
+    rng = np.random.default_rng(0)
+    pa = rng.uniform(0, 500, (20, 2))
+    H_ok = np.array([[1.0, 0.01, 3.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]])
+    H_rank2 = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 1.0]])
+    pb = pa + np.array([3.0, -2.0])
+    err = transfer_sq(np.stack([H_ok, H_rank2]), pa, pb)
+    assert np.isfinite(err[0]).all() and np.isinf(err[1]).all()
+    assert np.isinf(transfer_sq(H_rank2, pa, pb)).all()

@@ -1,4 +1,4 @@
-"""Small numpy geometry used at message boundaries: quaternions, poses, intrinsics.
+"""Small numpy geometry: quaternions, poses, intrinsics, and the box obstacles of a scene.
 
 Quaternions are (x, y, z, w), as in ROS messages. Rotation matrices are (..., 3, 3).
 Intrinsics follow docs/CONVENTIONS.md: square pixels, principal point at the image centre,
@@ -7,6 +7,7 @@ unit focal length f_unit = f_px / image height.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -75,3 +76,44 @@ def vfov_from_focal(focal_px: float, height_px: int) -> float:
 def intrinsics(focal_px: float, width: int, height: int) -> np.ndarray:
     """(3, 3) K with square pixels and the principal point at the image centre."""
     return np.array([[focal_px, 0, width / 2], [0, focal_px, height / 2], [0, 0, 1.0]])
+
+
+@dataclass(frozen=True)
+class Box:
+    """A box obstacle standing on the ground (terrain of procedural motion and PFST-style scenes).
+
+    centre: (3,) metres, world. size: (3,) full extents along the box's own x, y, z axes, metres.
+    yaw: rotation about world z, radians (box x axis = (cos yaw, sin yaw, 0)).
+    """
+
+    centre: np.ndarray
+    size: np.ndarray
+    yaw: float
+
+    @property
+    def top(self) -> float:
+        """Height of the top face, metres."""
+        return float(self.centre[2] + 0.5 * self.size[2])
+
+    def contains_xy(self, xy, margin: float = 0.0) -> np.ndarray:
+        """(..., 2+) world points -> (...) bool: inside the footprint (closed) grown by `margin` m."""
+        d = np.asarray(xy, dtype=float)[..., :2] - self.centre[:2]
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        along = d[..., 0] * c + d[..., 1] * s
+        across = -d[..., 0] * s + d[..., 1] * c
+        tol = margin + 1e-9
+        return (np.abs(along) <= 0.5 * self.size[0] + tol) & (np.abs(across) <= 0.5 * self.size[1] + tol)
+
+    def corners(self) -> np.ndarray:
+        """(8, 3) world corners: the 4 bottom corners then the 4 top ones, counter-clockwise from above."""
+        hx, hy = 0.5 * self.size[0], 0.5 * self.size[1]
+        local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        xy = local @ np.array([[c, s], [-s, c]]) + self.centre[:2]
+        z0 = self.centre[2] - 0.5 * self.size[2]
+        z1 = self.centre[2] + 0.5 * self.size[2]
+        return np.concatenate([np.c_[xy, np.full(4, z0)], np.c_[xy, np.full(4, z1)]])
+
+    def quaternion_xyzw(self) -> np.ndarray:
+        """(4,) orientation as a ROS quaternion (x, y, z, w): yaw about z."""
+        return np.array([0.0, 0.0, np.sin(0.5 * self.yaw), np.cos(0.5 * self.yaw)])

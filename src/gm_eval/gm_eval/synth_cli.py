@@ -80,8 +80,7 @@ def procedural_motion(terrain_kind: str, duration_s: float, seed: int, fps: floa
         steps = 2 if terrain_kind == "single-step" else 3
         clip = procedural.box_step(step_height=PROCEDURAL_STEP_HEIGHT_M, speed=speed, duration=duration_s,
                                    fps=fps, seed=seed, box_steps=steps, stop=0.0)
-    boxes = tuple(terrain_mod.Box(np.asarray(b.center, float), np.asarray(b.size, float), float(b.yaw))
-                  for b in clip.boxes)
+    boxes = tuple(clip.boxes)
     scene = terrain_mod.TerrainScene(terrain_kind if boxes else "flat", 0.0, boxes,
                                      "procedural motion over its own obstacle" if boxes else "procedural walk")
     return SceneMotion(clip.joints, clip.root_rot, np.zeros(0), 1.72, f"procedural-{terrain_kind}-{seed}", scene)

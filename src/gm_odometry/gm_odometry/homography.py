@@ -11,6 +11,7 @@ import numpy as np
 from .eight_point import hartley_normalise, project_to_so3
 
 _EPS = 1e-12
+_SINGULAR_REL_DET = 1e-12  # |det H| below this x max|H_ij|^3: H is singular (rank < 3)
 
 
 def homography_dlt(pts_a: np.ndarray, pts_b: np.ndarray, weights: Optional[np.ndarray] = None) -> np.ndarray:
@@ -48,7 +49,12 @@ def transfer_sq(H: np.ndarray, pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarr
     """
     single = H.ndim == 2
     Hb = H[None] if single else H
-    Hinv = np.linalg.inv(Hb)
+    # A degenerate minimal sample (e.g. collinear points) gives a singular H: such a hypothesis
+    # explains nothing, so its error is infinite instead of an exception in the middle of RANSAC.
+    scale = np.abs(Hb).reshape(len(Hb), -1).max(axis=1)
+    regular = np.abs(np.linalg.det(Hb)) > _SINGULAR_REL_DET * np.maximum(scale, _EPS) ** 3
+    Hinv = np.zeros_like(Hb)
+    Hinv[regular] = np.linalg.inv(Hb[regular])
     xa = np.concatenate([pts_a, np.ones((len(pts_a), 1))], axis=1).T   # (3, N)
     xb = np.concatenate([pts_b, np.ones((len(pts_b), 1))], axis=1).T
 
@@ -59,6 +65,7 @@ def transfer_sq(H: np.ndarray, pts_a: np.ndarray, pts_b: np.ndarray) -> np.ndarr
         return (p[:, 0] / w - y[:, 0]) ** 2 + (p[:, 1] / w - y[:, 1]) ** 2
 
     d = 0.25 * (_err(Hb, xa, pts_b) + _err(Hinv, xb, pts_a))
+    d[~regular] = np.inf
     return d[0] if single else d
 
 

@@ -28,6 +28,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from ..geometry import Box
 from .topology import JOINT_INDEX, NUM_JOINTS, PARENTS
 
 FPS = 30.0
@@ -143,27 +144,6 @@ def forward_kinematics_np(offsets: np.ndarray, local_rot: np.ndarray, root_trans
 
 
 # ------------------------------------------ data --------------------------------------------
-@dataclass
-class Box:
-    """An axis-aligned-in-its-own-frame box standing on z = 0. center (3,) m (z = height / 2),
-    size (3,) m (x across, y along its yaw direction, z height), yaw rad about +z."""
-
-    center: np.ndarray
-    size: np.ndarray
-    yaw: float
-
-    @property
-    def top(self) -> float:
-        return float(self.center[2] + self.size[2] / 2)
-
-    def contains_xy(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """(..., 2) -> (...) bool: inside the footprint grown by ``margin`` m."""
-        d = np.asarray(xy, dtype=float)[..., :2] - self.center[:2]
-        c, s = np.cos(self.yaw), np.sin(self.yaw)
-        lx, ly = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
-        return (np.abs(lx) <= self.size[0] / 2 + margin) & (np.abs(ly) <= self.size[1] / 2 + margin)
-
-
 def terrain_height(boxes: Sequence[Box], xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
     """Ground height (m) at (..., 2) points: the highest box top covering them, else 0."""
     xy = np.asarray(xy, dtype=float)

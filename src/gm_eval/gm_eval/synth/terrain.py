@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gm_estimator.geometry import Box
+
 TERRAIN_KINDS = ("flat", "single-step", "double-step")
 
 DEFAULT_STEP_TOLERANCE_M = 0.05
@@ -46,47 +48,6 @@ DIRECTION_WINDOW_FRAMES = 15
 """Frames either side of a stance used to estimate the local walking direction (box yaw)."""
 MIN_STANCE_FRAMES = 3
 """Contact runs shorter than this are label noise, not a stance."""
-
-
-@dataclass(frozen=True)
-class Box:
-    """A box obstacle standing on the ground.
-
-    centre: (3,) metres, world. size: (3,) full extents (along, across, height) in the box
-    frame, metres. yaw: rotation about world z, radians (box x axis = (cos yaw, sin yaw, 0)).
-    """
-
-    centre: np.ndarray
-    size: np.ndarray
-    yaw: float
-
-    @property
-    def top(self) -> float:
-        """Height of the top face, metres."""
-        return float(self.centre[2] + 0.5 * self.size[2])
-
-    def contains_xy(self, xy) -> np.ndarray:
-        """(N, 2) world points -> (N,) bool, inside the box's footprint (closed)."""
-        xy = np.atleast_2d(np.asarray(xy, dtype=float))
-        c, s = np.cos(self.yaw), np.sin(self.yaw)
-        d = xy - self.centre[:2]
-        along = d[:, 0] * c + d[:, 1] * s
-        across = -d[:, 0] * s + d[:, 1] * c
-        return (np.abs(along) <= 0.5 * self.size[0] + 1e-9) & (np.abs(across) <= 0.5 * self.size[1] + 1e-9)
-
-    def corners(self) -> np.ndarray:
-        """(8, 3) world corners: the 4 bottom corners then the 4 top ones, counter-clockwise from above."""
-        hx, hy = 0.5 * self.size[0], 0.5 * self.size[1]
-        local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
-        c, s = np.cos(self.yaw), np.sin(self.yaw)
-        xy = local @ np.array([[c, s], [-s, c]]) + self.centre[:2]
-        z0 = self.centre[2] - 0.5 * self.size[2]
-        z1 = self.centre[2] + 0.5 * self.size[2]
-        return np.concatenate([np.c_[xy, np.full(4, z0)], np.c_[xy, np.full(4, z1)]])
-
-    def quaternion_xyzw(self) -> np.ndarray:
-        """(4,) orientation as a ROS quaternion (x, y, z, w): yaw about z."""
-        return np.array([0.0, 0.0, np.sin(0.5 * self.yaw), np.cos(0.5 * self.yaw)])
 
 
 @dataclass(frozen=True)
