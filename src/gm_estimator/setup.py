@@ -23,6 +23,7 @@ setup(
             "gm-data = gm_estimator.data.corpus:main",
             "gm-train-cvae = gm_estimator.cvae.train:main",
             "gm-eval-cvae = gm_estimator.cvae.evaluate:main",
+            "gm-estimator = gm_estimator.estimator.node:main",
         ],
     },
 )

@@ -24,7 +24,12 @@ setup(
             'gm-recorder = gm_eval.recorder:main',
             'gm-graph = gm_eval.graph:main',
             'gm-synth = gm_eval.synth_cli:main',
-            'gm-run = gm_eval.run:main'
+            'gm-run = gm_eval.run:main',
+            'gm-score = gm_eval.score:main',
+            'gm-evaluator = gm_eval.evaluator_node:main',
+            'gm-bench = gm_eval.bench:main',
+            'gm-report = gm_eval.report:main',
+            'gm-export = gm_eval.export:main',
         ],
     },
 )

@@ -10,6 +10,7 @@ import sys
 from typing import Callable
 
 import rclpy
+from rclpy.signals import SignalHandlerOptions
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.exceptions import ParameterUninitializedException
@@ -59,9 +60,13 @@ def run_node(make_node: Callable[[], Node], args=None, on_shutdown: Callable[[No
     """Initialise rclpy, spin the node until SIGINT/SIGTERM (or `done(node)`), then shut down.
 
     `on_shutdown(node)` always runs (also after a signal or an exception) before the node is
-    destroyed: that is where a node closes its files. Returns a process exit code.
+    destroyed: that is where a node closes its files and publishes its last results. rclpy's own
+    signal handlers are not installed (they would shut the ROS context down before on_shutdown could
+    publish); SIGINT arrives as KeyboardInterrupt and SIGTERM through our handler instead, and the
+    context stays valid until on_shutdown has returned. ``node.executor`` can still be spun there.
+    Returns a process exit code.
     """
-    rclpy.init(args=args if args is not None else sys.argv)
+    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
 
     def _term(signum, frame):
         raise _Terminated()

@@ -92,15 +92,20 @@ def _params_file(nodes: list[NodeSpec], folder: str) -> str:
 
 
 class GraphRunner:
-    """Runs a GraphSpec as child processes; `run()` returns the worst child exit code."""
+    """Runs a GraphSpec as child processes; `run()` returns the worst child exit code.
+
+    ``settled``: optional callable polled after the exit_when nodes have exited; the graph keeps
+    running until it returns True or ``settle_timeout_s`` passes (gm-run waits for the estimator)."""
 
     def __init__(self, spec: GraphSpec, log_dir: str | None = None, grace_s: float = DEFAULT_GRACE_S,
-                 quiet: bool = False):
+                 quiet: bool = False, settled=None, settle_timeout_s: float = 0.0):
         self.spec = spec
         self.grace_s = grace_s
         self.log_dir = log_dir
         self.quiet = quiet
         self.procs: dict[str, subprocess.Popen] = {}
+        self.settled = settled
+        self.settle_timeout_s = settle_timeout_s
         self._stopping = False
 
     def start(self) -> None:
@@ -137,6 +142,19 @@ class GraphRunner:
                 except subprocess.TimeoutExpired:
                     print(f"gm-graph: {n.name} did not stop on {sig.name}", file=sys.stderr)
 
+    def _settle(self) -> None:
+        """After the exit_when nodes have exited, wait (bounded) until ``settled()`` says the rest has
+        caught up (e.g. a slow estimator has published every frame), while those nodes still run."""
+        if self.settled is None:
+            return
+        deadline = time.monotonic() + self.settle_timeout_s
+        while not self.settled() and time.monotonic() < deadline:
+            if self._all_exited(self.procs):
+                return
+            time.sleep(POLL_S)
+        if not self.settled():
+            print(f"gm-graph: the graph did not settle within {self.settle_timeout_s:g} s; stopping it", file=sys.stderr)
+
     def run(self) -> int:
         def _on_signal(signum, frame):
             raise KeyboardInterrupt
@@ -147,6 +165,7 @@ class GraphRunner:
             self.start()
             while True:
                 if self.spec.exit_when and self._all_exited(self.spec.exit_when):
+                    self._settle()
                     time.sleep(self.spec.stop_delay_s)
                     break
                 if self._all_exited(self.procs):

@@ -99,6 +99,10 @@ class BagPlayer(Node):
         if waited < self.start_delay + self.wait_subs:
             if any(p.get_subscription_count() == 0 for p in self.pubs.values()):
                 return False
+            # A pace topic's producer (e.g. the estimator) creates its publisher after its own
+            # subscriptions: once it is visible, the producer is listening too.
+            if any(self.count_publishers(t) == 0 for t in self.pace_topics):
+                return False
         return True
 
     def _paced_out(self) -> bool:

@@ -1,17 +1,18 @@
 """`gm-run`: run the gm graph on a bag and record every output topic.
 
-    gm-run --bag IN --out OUT [--variant odometry] [--detector auto|simulated|blazepose]
+    gm-run --bag IN --out OUT [--variant complete] [--detector auto|simulated|blazepose] [--set PARAM=VALUE]
 
-Starts (as child processes, through gm-graph's runner) a recorder for the outputs, the
-detector (the simulated one for PFST-style bags that carry /gt/body — it says so in its
-output's `detector` field — or BlazePose for camera bags), the odometry node, and the player,
-paced so no node is flooded. When the bag has played, the nodes are stopped in order and the
-recorder closes OUT. A summary of what flowed is printed (and, with ground truth in the bag,
-the camera path error of the odometry path, thesis 5.6.1).
+Starts (as child processes, through gm-graph's runner) a recorder for the outputs, the detector
+(the simulated one for PFST-style bags that carry /gt/body -- it says so in its output's `detector`
+field -- or BlazePose for camera bags), the odometry node (variants that use it), the estimator
+node, and the player, paced so no node is flooded. When the bag has played, gm-run waits until the
+estimator has published a final estimate for every frame (or stalls), stops the nodes in order and
+the recorder closes OUT. A summary of what flowed is printed, and with ground truth in the bag the
+scores of thesis 5.6.1 (gm_eval.score).
 
-Variants (thesis table 5.1): `odometry` (SIFT + RANSAC alone, camera path only). The cVAE
-variants `fixed_ground`, `cvae`, `cvae_spe`, `cvae_ransac`, `complete` need the estimator node,
-which is not in this build yet: asking for them is an error, never a silent substitute.
+Variants (thesis table 5.1): `fixed_ground` (no z-traversal), `cvae` (z-traversal), `cvae_spe`
+(+ step planes), `cvae_ransac` (+ biased RANSAC), `complete` (all), and `odometry` (SIFT + RANSAC
+alone, camera path only: no estimator).
 """
 from __future__ import annotations
 
@@ -19,25 +20,38 @@ import argparse
 import json
 import math
 import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from gm_detect.bag import BagError, BagReader
 from gm_eval.graph import GraphRunner, GraphSpec, NodeSpec
+from gm_estimator.estimator.config import VARIANTS as ESTIMATOR_VARIANTS
 from gm_estimator.geometry import quat_to_matrix
 
-VARIANTS_AVAILABLE = ("odometry",)
-VARIANTS_PLANNED = ("fixed_ground", "cvae", "cvae_spe", "cvae_ransac", "complete")
+VARIANTS = ("odometry",) + tuple(ESTIMATOR_VARIANTS)
 IMAGE_TOPIC = "/camera/image/compressed"
 GT_BODY_TOPIC = "/gt/body"
 GT_CAMERA_TOPIC = "/gt/camera_pose"
+ESTIMATE_TOPIC = "/estimator/global"
 OUTPUT_TOPICS = {
     "/detections/keypoints2d": "gm_msgs/msg/Keypoints2D",
     "/detections/pose3d": "gm_msgs/msg/LocalPose3D",
     "/odometry/delta": "gm_msgs/msg/CameraDelta",
 }
+ESTIMATOR_TOPICS = {
+    ESTIMATE_TOPIC: "gm_msgs/msg/GlobalEstimate",
+    "/estimator/bias_target": "gm_msgs/msg/BiasTarget",
+    "/odometry/biased": "gm_msgs/msg/CameraDeltaArray",
+}
 PACE_MAX_AHEAD = 8  # frames the player may run ahead of the odometry
+PACE_MARGIN = 8     # frames beyond one estimator window (+ stride) the player may run ahead of the estimates
+ODOMETRY_QUEUE_DEPTH = 400  # images the odometry may queue (the player never runs further ahead)
+SETTLE_STALL_S = 90.0  # give up waiting for the estimator when no final estimate arrived for this long
+SETTLE_TIMEOUT_S = 7200.0
 MODEL_NAMES = {0: "invalid", 1: "fundamental", 2: "homography", 3: "static"}
 
 
@@ -45,12 +59,19 @@ class RunError(RuntimeError):
     pass
 
 
-def build_graph(bag: str, out: str, variant: str, detector: str) -> GraphSpec:
-    if variant in VARIANTS_PLANNED:
-        raise RunError(f"variant {variant!r} needs the estimator node, which this build does not have yet "
-                       f"(available: {', '.join(VARIANTS_AVAILABLE)})")
-    if variant not in VARIANTS_AVAILABLE:
-        raise RunError(f"unknown variant {variant!r} (available: {', '.join(VARIANTS_AVAILABLE)})")
+def _parse_sets(sets) -> dict:
+    out = {}
+    for item in sets or ():
+        if "=" not in item:
+            raise RunError(f"--set {item!r}: expected PARAM=VALUE")
+        k, v = item.split("=", 1)
+        out[k.strip()] = yaml.safe_load(v)
+    return out
+
+
+def build_graph(bag: str, out: str, variant: str, detector: str, estimator_params: dict | None = None) -> GraphSpec:
+    if variant not in VARIANTS:
+        raise RunError(f"unknown variant {variant!r} (available: {', '.join(VARIANTS)})")
     with BagReader(bag) as r:
         topics = r.topics()
     if IMAGE_TOPIC not in topics:
@@ -66,14 +87,95 @@ def build_graph(bag: str, out: str, variant: str, detector: str) -> GraphSpec:
         det = NodeSpec("gm_pose_detector", "gm_detect.pose_detector_node",
                        {"mode": "bag", "compressed_topic": IMAGE_TOPIC})
         played = [IMAGE_TOPIC]
+    uses_estimator = variant != "odometry"
+    uses_odometry = variant == "odometry" or ESTIMATOR_VARIANTS[variant]["use_odometry"]
+    recorded = dict(OUTPUT_TOPICS)
+    if uses_estimator:
+        recorded.update(ESTIMATOR_TOPICS)
+    if not uses_odometry:
+        recorded.pop("/odometry/delta")
+        recorded.pop("/odometry/biased", None)
     recorder = NodeSpec("gm_recorder", "gm_eval.recorder", {
-        "bag": out, "topics": list(OUTPUT_TOPICS),
-        "types": [f"{t}={m}" for t, m in OUTPUT_TOPICS.items()]})
-    odometry = NodeSpec("gm_odometry", "gm_odometry.node", {"compressed_topic": IMAGE_TOPIC})
+        "bag": out, "topics": list(recorded), "types": [f"{t}={m}" for t, m in recorded.items()]})
+    nodes = [recorder, det]
+    if uses_odometry:
+        nodes.append(NodeSpec("gm_odometry", "gm_odometry.node", {"compressed_topic": IMAGE_TOPIC,
+                                                                 "image_queue_depth": ODOMETRY_QUEUE_DEPTH}))
+    pace = {"pace_topics": ["/odometry/delta"], "max_ahead": PACE_MAX_AHEAD}
+    if uses_estimator:
+        from gm_estimator.estimator.config import EstimatorConfig
+
+        params = {"variant": variant, **(estimator_params or {})}
+        try:
+            cfg = EstimatorConfig.for_variant(variant, **{k: v for k, v in params.items()
+                                                          if k in EstimatorConfig.__dataclass_fields__ and k != "variant"})
+        except (TypeError, ValueError) as exc:
+            raise RunError(f"estimator parameters: {exc}") from exc
+        if cfg.fixed_ground:  # fail now, not after the graph has started
+            from gm_estimator.cvae.rollout import load_pretrained
+
+            try:
+                trained = load_pretrained(params.get("weights") or None).config.fixed_ground
+            except FileNotFoundError as exc:
+                raise RunError(str(exc)) from exc
+            if not trained:
+                raise RunError(f"variant {variant!r} needs cVAE weights trained with `gm-train-cvae --fixed-ground`; "
+                               "the shipped weights use z-traversal (pass --set weights=FILE)")
+        nodes.append(NodeSpec("gm_estimator", "gm_estimator.estimator.node", params))
+        ahead = cfg.window_frames + cfg.stride_frames + PACE_MARGIN
+        if ahead > ODOMETRY_QUEUE_DEPTH:
+            raise RunError(f"window_frames + stride_frames = {ahead - PACE_MARGIN} exceeds what gm-run queues "
+                           f"({ODOMETRY_QUEUE_DEPTH - PACE_MARGIN})")
+        pace = {"pace_topics": [ESTIMATE_TOPIC] + (["/odometry/delta"] if uses_odometry else []), "max_ahead": ahead}
     player = NodeSpec("gm_player", "gm_eval.player", {
         "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": 30.0,
-        "pace_topics": ["/odometry/delta"], "pace_source": IMAGE_TOPIC, "max_ahead": PACE_MAX_AHEAD})
-    return GraphSpec([recorder, det, odometry, player], exit_when=["gm_player"], stop_delay_s=3.0)
+        "pace_source": IMAGE_TOPIC, **pace})
+    nodes.append(player)
+    return GraphSpec(nodes, exit_when=["gm_player"], stop_delay_s=3.0)
+
+
+class EstimateMonitor:
+    """Counts final GlobalEstimates on the graph (a small rclpy node in gm-run's own process), so gm-run
+    can wait for a slow estimator instead of guessing a delay."""
+
+    def __init__(self, expected: int):
+        import rclpy
+        from gm_msgs.msg import GlobalEstimate
+        from rclpy.qos import QoSProfile
+
+        self.expected = int(expected)
+        self.frames: set[int] = set()
+        self.last_progress = time.monotonic()
+        self._rclpy = rclpy
+        self._ctx = rclpy.Context()
+        rclpy.init(context=self._ctx, args=[])
+        self.node = rclpy.create_node("gm_run_monitor", context=self._ctx)
+        self.node.create_subscription(GlobalEstimate, ESTIMATE_TOPIC, self._on, QoSProfile(depth=500))
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._ex = SingleThreadedExecutor(context=self._ctx)
+        self._ex.add_node(self.node)
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop and self._ctx.ok():
+            self._ex.spin_once(timeout_sec=0.1)
+
+    def _on(self, msg):
+        if msg.final and msg.frame_index not in self.frames:
+            self.frames.add(int(msg.frame_index))
+            self.last_progress = time.monotonic()
+
+    def settled(self) -> bool:
+        return len(self.frames) >= self.expected or time.monotonic() - self.last_progress > SETTLE_STALL_S
+
+    def close(self):
+        self._stop = True
+        self._thread.join(2.0)
+        self.node.destroy_node()
+        self._ctx.try_shutdown()
 
 
 def odometry_path(deltas) -> tuple[np.ndarray, np.ndarray]:
@@ -102,6 +204,13 @@ def odometry_path(deltas) -> tuple[np.ndarray, np.ndarray]:
     return np.array(idx), np.array(centres)
 
 
+def _estimates(out: str):
+    with BagReader(out) as r:
+        if ESTIMATE_TOPIC not in r.topics():
+            return []
+        return [(t, m) for _, t, m in r.messages([ESTIMATE_TOPIC])]
+
+
 def summarize(bag: str, out: str) -> dict:
     """What flowed, read back from OUT (and the camera path error when IN has ground truth)."""
     summary: dict = {"bag": bag, "out": out}
@@ -117,6 +226,15 @@ def summarize(bag: str, out: str) -> dict:
     summary["detector"] = kps[0].detector if kps else ""
     models = [MODEL_NAMES.get(int(d.model), "?") if d.valid else "invalid" for d in deltas]
     summary["odometry_pairs"] = {m: models.count(m) for m in MODEL_NAMES.values()}
+    est = [m for t, m in _estimates(out)]
+    if est:
+        final = {m.frame_index: m for m in est if m.final}
+        summary["estimates_final"] = len(final)
+        summary["estimates_with_body"] = int(sum(len(m.joints) > 0 for m in final.values()))
+        summary["windows"] = int(max(m.window_id for m in est))
+        summary["converged_frames"] = int(sum(m.converged for m in final.values()))
+        v = [m.vfov_deg for m in final.values() if math.isfinite(m.vfov_deg)]
+        summary["estimated_vfov_deg"] = float(np.median(v)) if v else None
     with BagReader(bag) as r:
         has_gt = GT_CAMERA_TOPIC in r.topics()
         gt = {}
@@ -135,7 +253,21 @@ def summarize(bag: str, out: str) -> dict:
         except ValueError as exc:  # e.g. a static or rotation-only path has no spread to align
             summary["odometry_camera_path_error_mm"] = None
             summary["odometry_camera_path_note"] = str(exc)
+    if GT_BODY_TOPIC in _topics(bag):
+        from gm_eval.score import ScoreError, load_estimate, load_ground_truth, score_run
+
+        try:
+            res = score_run(load_ground_truth(bag), load_estimate(out))
+            summary["scores"] = {k: (None if not math.isfinite(v) else float(v)) for k, v in res.metric_values().items()}
+            summary["score_notes"] = list(res.notes)
+        except ScoreError as exc:
+            summary["score_notes"] = [str(exc)]
     return summary
+
+
+def _topics(bag: str) -> dict:
+    with BagReader(bag) as r:
+        return r.topics()
 
 
 def main(argv=None) -> int:
@@ -143,23 +275,37 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bag", required=True, help="input bag (PFST-style or gm-video2bag output)")
     ap.add_argument("--out", required=True, help="output bag folder (must not exist)")
-    ap.add_argument("--variant", default="odometry",
-                    help=f"one of {', '.join(VARIANTS_AVAILABLE + VARIANTS_PLANNED)}")
+    ap.add_argument("--variant", default="complete", help=f"one of {', '.join(VARIANTS)} (default complete)")
     ap.add_argument("--detector", choices=("auto", "simulated", "blazepose"), default="auto")
+    ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                    help="estimator node parameter (repeatable), e.g. --set iterations=40")
     ap.add_argument("--log-dir", help="node logs (default: OUT.logs)")
     ap.add_argument("--json", help="also write the summary here")
     args = ap.parse_args(argv)
+    monitor = None
     try:
         if Path(args.out).exists():
             raise RunError(f"{args.out}: exists already")
-        spec = build_graph(args.bag, args.out, args.variant, args.detector)
-        code = GraphRunner(spec, log_dir=args.log_dir or args.out.rstrip("/") + ".logs").run()
+        spec = build_graph(args.bag, args.out, args.variant, args.detector, _parse_sets(args.set))
+        settled = None
+        if args.variant != "odometry":
+            monitor = EstimateMonitor(_topics(args.bag)[IMAGE_TOPIC].count)
+            settled = monitor.settled
+        t0 = time.monotonic()
+        log_dir = args.log_dir or args.out.rstrip("/") + ".logs"
+        code = GraphRunner(spec, log_dir=log_dir, settled=settled, settle_timeout_s=SETTLE_TIMEOUT_S).run()
+        wall = time.monotonic() - t0
         if code != 0:
-            raise RunError(f"a node failed; see {args.log_dir or args.out.rstrip('/') + '.logs'}")
+            raise RunError(f"a node failed; see {log_dir}")
         summary = summarize(args.bag, args.out)
+        summary["variant"] = args.variant
+        summary["wall_s"] = round(wall, 2)
     except (RunError, BagError) as exc:
         print(f"gm-run: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if monitor is not None:
+            monitor.close()
     print(json.dumps(summary, indent=2, default=lambda x: None if isinstance(x, float) and math.isnan(x) else x))
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2))

@@ -12,6 +12,9 @@ string detector             # detector that fed this estimate (simulated ones ar
 bool known_intrinsics       # true: focal taken from CameraInfo (results labelled so), not estimated
 string[] joint_names        # 24 SMPL-topology names
 float32[] joints            # world metres, length 72
+float32[] local_rotations   # per joint parent-relative rotation quaternion (x, y, z, w), length 96;
+                            # joint 0 = root orientation in world (gm_estimator Motion convention)
+float32[] beta              # body shape coefficients of the skeleton model (bone lengths)
 geometry_msgs/Pose root_pose    # pelvis position and orientation in world
 geometry_msgs/Pose camera_pose  # T_world_camera
 float32 focal_px

@@ -109,6 +109,8 @@ class OdometryNode(Node):
         dp("known_intrinsics", False, _str("if true, read the focal from CameraInfo (never otherwise)"))
         dp("camera_info_topic", "/camera/camera_info", _str("CameraInfo topic, only with known_intrinsics"))
         dp("adopt_estimator_focal", True, _str("use BiasTarget.focal_px as the current focal from then on"))
+        dp("image_queue_depth", _IMAGE_QUEUE_DEPTH, _int(1, 100000, "images queued while a biased re-run blocks "
+                                                             "the node (older ones are dropped)"))
         dp("cache_pairs", 300, _int(2, 100000, "match records kept for biased re-runs (LRU)"))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
 
@@ -138,7 +140,7 @@ class OdometryNode(Node):
         self._stamps: "OrderedDict[int, Time]" = OrderedDict()
         self._bad: Dict[str, int] = {}
 
-        qos_img = QoSProfile(depth=_IMAGE_QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+        qos_img = QoSProfile(depth=int(g("image_queue_depth")), reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
         self.pub_delta = self.create_publisher(CameraDelta, topics["delta_topic"], 50)
         self.pub_biased = self.create_publisher(CameraDeltaArray, topics["biased_topic"], 10)
@@ -226,6 +228,8 @@ class OdometryNode(Node):
             d.stamp_b = d.stamp_b if isinstance(d.stamp_b, Time) else self._stamps.get(d.frame_index_b)
             out.deltas.append(delta_to_msg(d, self._frame_id))
         self.pub_biased.publish(out)
+        if idx:
+            self.vo.release_before(idx[0])  # earlier frames are final for the estimator (issue 6: eviction)
 
 
 def main(args=None) -> int:

@@ -255,6 +255,20 @@ class VisualOdometry:
             if i != self._last:
                 self._frames.pop(i)
 
+    def release_before(self, frame_index: int) -> int:
+        """Forget every cached pair and frame older than ``frame_index`` (the estimator's windows only move
+        forward, so frames before the first frame of its latest bias target are final). Returns how many
+        frames were released."""
+        old = {i for key in list(self._pairs.keys()) for i in key if i < int(frame_index)}
+        old |= {i for i in list(self._frames.keys()) if i < int(frame_index)}
+        pairs = [k for k in list(self._pairs.keys()) if k[0] < int(frame_index)]
+        for k in pairs:
+            self._pairs.pop(k)
+        for i in old:
+            if i != self._last:
+                self._frames.pop(i)
+        return len(old)
+
     def cached_pairs(self) -> List[tuple]:
         return self._pairs.keys()
 

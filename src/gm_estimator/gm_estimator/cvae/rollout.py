@@ -42,6 +42,7 @@ class Rollout:
     step_plane_prob: torch.Tensor
     prior_nll: torch.Tensor
     z: Optional[torch.Tensor] = None  # (B, T, D) the latents used (set by sample_prior)
+    global_rot: Optional[torch.Tensor] = None  # (B, T+1, 24, 3, 3) world joint orientations (FK)
 
 
 _SKELETON: dict = {}
@@ -84,7 +85,8 @@ def _chain(model: MotionCVAE, x0: torch.Tensor, z: Optional[torch.Tensor], steps
 
 def features_to_world(features: torch.Tensor, initial: ego.InitialState, beta: Optional[torch.Tensor] = None,
                       fps: float = 30.0, fixed_ground: bool = False, skeleton: Optional[SkeletonModel] = None):
-    """Integrate features (B, T+1, F) (frame 0 = ``initial``) to root_rot, root_trans, local_rot (24), joints.
+    """Integrate features (B, T+1, F) (frame 0 = ``initial``) to root_rot, root_trans, local_rot (24),
+    joints and the joints' world orientations (B, T+1, 24, 3, 3).
 
     Frame 0's non-root local rotations come from ``initial.local_rot`` when given, else from the
     frame-0 features.
@@ -102,8 +104,8 @@ def features_to_world(features: torch.Tensor, initial: ego.InitialState, beta: O
     sk = skeleton or default_skeleton(features.device, features.dtype)
     if beta is None:
         beta = sk.zero_beta(B)
-    joints, _ = sk.forward_kinematics(beta.to(features), local_rot, root_trans)
-    return root_rot, root_trans, local_rot, joints
+    joints, global_rot = sk.forward_kinematics(beta.to(features), local_rot, root_trans)
+    return root_rot, root_trans, local_rot, joints, global_rot
 
 
 def rollout(model: MotionCVAE, x0_features: torch.Tensor, initial: ego.InitialState, z: torch.Tensor,
@@ -125,8 +127,8 @@ def rollout(model: MotionCVAE, x0_features: torch.Tensor, initial: ego.InitialSt
     """
     _check_ground(model, fixed_ground)
     feats, contact, plane, nll, _ = _chain(model, x0_features, z, z.shape[1])
-    rr, rt, lr, j = features_to_world(feats, initial, beta, model.config.fps, fixed_ground, skeleton)
-    return Rollout(feats, rr, rt, lr, j, contact, plane, nll)
+    rr, rt, lr, j, g = features_to_world(feats, initial, beta, model.config.fps, fixed_ground, skeleton)
+    return Rollout(feats, rr, rt, lr, j, contact, plane, nll, global_rot=g)
 
 
 def sample_prior(model: MotionCVAE, x0_features: torch.Tensor, initial: ego.InitialState, steps: int,
@@ -139,8 +141,8 @@ def sample_prior(model: MotionCVAE, x0_features: torch.Tensor, initial: ego.Init
     B, D = x0_features.shape[0], model.config.latent
     eps = torch.randn(B, steps, D, generator=generator, dtype=x0_features.dtype) * temperature
     feats, contact, plane, nll, zs = _chain(model, x0_features, None, steps, eps.to(x0_features.device))
-    rr, rt, lr, j = features_to_world(feats, initial, beta, model.config.fps, model.config.fixed_ground)
-    return Rollout(feats, rr, rt, lr, j, contact, plane, nll, zs)
+    rr, rt, lr, j, g = features_to_world(feats, initial, beta, model.config.fps, model.config.fixed_ground)
+    return Rollout(feats, rr, rt, lr, j, contact, plane, nll, zs, g)
 
 
 def encode_sequence(model: MotionCVAE, features: torch.Tensor) -> torch.Tensor:
@@ -153,6 +155,46 @@ def encode_sequence(model: MotionCVAE, features: torch.Tensor) -> torch.Tensor:
     return mu
 
 
+@torch.no_grad()
+def encode_tracking(model: MotionCVAE, x0_features: torch.Tensor, initial: ego.InitialState,
+                    target_features: torch.Tensor, target_root_rot: torch.Tensor,
+                    target_root_trans: torch.Tensor) -> torch.Tensor:
+    """Latents (B, T, D) whose decoder chain *tracks* a target motion (initialisation of the estimator).
+
+    :func:`encode_sequence` conditions every posterior on the true previous frame; chaining those
+    latents drifts (the yaw rate and root velocity errors integrate: ~0.5-0.9 m over 1.5 s on the
+    shipped model). Here each z_t = mu_q(x^_{t-1}, x*_t) is taken against the *decoded* previous state
+    x^_{t-1}, and the target's yaw rate and root velocity are re-expressed relative to where the chain
+    actually is (its integrated heading and root position), so the chain is steered back onto the
+    target instead of accumulating its error.
+
+    target_features (B, T, F) egocentric features of target frames 1..T; target_root_rot (B, T, 3, 3),
+    target_root_trans (B, T, 3) their absolute root poses; x0/initial as for :func:`rollout`.
+    """
+    if model.config.fixed_ground:
+        raise ValueError("encode_tracking is written for the z-traversal features")
+    S = ego.FEATURE_SLICES
+    fps = model.config.fps
+    x = x0_features
+    heading = ego.heading_angle(initial.root_rot)
+    root = initial.root_trans
+    h_tgt = ego.heading_angle(target_root_rot)  # (B, T)
+    zs = []
+    for t in range(target_features.shape[1]):
+        tgt = target_features[:, t].clone()
+        dphi = ego._wrap(h_tgt[:, t] - heading) * fps
+        tgt[:, S["dphi"]] = dphi[:, None]
+        tgt[:, S["trans_vel"]] = ego._rotate_z(-heading, target_root_trans[:, t] - root) * fps
+        mu, _ = model.posterior(x, tgt)
+        zs.append(mu)
+        x, _, _ = model.decode(x, mu)
+        # integrate the decoded step exactly as Phi' does
+        step = ego._rotate_z(heading, x[:, S["trans_vel"]]) / fps
+        root = root + step
+        heading = heading + x[:, S["dphi"]][:, 0] / fps
+    return torch.stack(zs, 1)
+
+
 def load_pretrained(path: Optional[str | Path] = None) -> MotionCVAE:
     """The shipped weights (``cvae/weights/cvae.pt``) on CPU in eval mode, float32. Deterministic."""
     p = Path(path) if path is not None else DEFAULT_WEIGHTS
@@ -161,4 +203,4 @@ def load_pretrained(path: Optional[str | Path] = None) -> MotionCVAE:
     return MotionCVAE.load(p, map_location="cpu").float().eval()
 
 
-__all__ = ["Rollout", "rollout", "sample_prior", "encode_sequence", "load_pretrained", "features_to_world"]
+__all__ = ["Rollout", "rollout", "sample_prior", "encode_sequence", "encode_tracking", "load_pretrained", "features_to_world"]

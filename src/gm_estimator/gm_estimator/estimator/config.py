@@ -1,0 +1,117 @@
+"""Configuration of the moving-camera estimator: loss weights, optimiser, windows and the ablation
+variants of thesis table 5.1. One dataclass; the node declares each field as a ROS parameter and the
+offline tools mirror them as flags (``EstimatorConfig.describe`` gives the descriptions)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+VARIANTS: dict[str, dict] = {
+    # name: switches (thesis table 5.1). "odometry" (camera path from odometry alone) is not an
+    # estimator variant: gm-run runs it without the estimator.
+    "fixed_ground": dict(fixed_ground=True, use_step_planes=False, use_odometry=False),
+    "cvae": dict(fixed_ground=False, use_step_planes=False, use_odometry=False),
+    "cvae_spe": dict(fixed_ground=False, use_step_planes=True, use_odometry=False),
+    "cvae_ransac": dict(fixed_ground=False, use_step_planes=False, use_odometry=True),
+    "complete": dict(fixed_ground=False, use_step_planes=True, use_odometry=True),
+}
+SCHEDULES = ("zero", "constant", "linear")
+
+
+@dataclass
+class EstimatorConfig:
+    # windows (5.4.3 sliding window)
+    window_frames: int = 45
+    stride_frames: int = 30
+    fps: float = 30.0
+    # initialisation
+    initial_vfov_deg: float = 80.0
+    # optimisation
+    iterations: int = 60
+    refine_iterations: int = 20
+    lr: float = 0.02
+    camera_lr: float = 0.01
+    focal_lr: float = 0.01
+    # loss weights (eq. 5.19 plus the prior and regularisers)
+    w_rep: float = 1.0
+    w_pose: float = 20.0
+    w_shape: float = 0.01
+    w_prior: float = 0.01
+    w_skate: float = 50.0
+    w_step_plane: float = 1.0
+    w_camera_smooth: float = 50.0
+    w_overlap: float = 10.0
+    w_upright: float = 100.0
+    w_guess: float = 10.0
+    guess_iterations: int = 30
+    robust_scale: float = 0.05
+    # iterative refinement with odometry (5.5.2)
+    schedule: str = "linear"
+    bias_k: float = 20.0
+    bias_scale: float = 0.01
+    s_rt: float = 2.0
+    max_refinements: int = 3
+    converge_rotation_deg: float = 0.5
+    converge_translation_deg: float = 10.0
+    odometry_timeout_s: float = 5.0
+    # variant switches
+    variant: str = "complete"
+    fixed_ground: bool = False
+    use_step_planes: bool = True
+    use_odometry: bool = True
+
+    def __post_init__(self):
+        if self.window_frames < 4:
+            raise ValueError(f"window_frames must be >= 4, got {self.window_frames}")
+        if not 1 <= self.stride_frames <= self.window_frames - 1:
+            raise ValueError(f"stride_frames must be in [1, window_frames - 1], got {self.stride_frames}")
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule {self.schedule!r}: one of {', '.join(SCHEDULES)}")
+        if not 1.0 <= self.initial_vfov_deg <= 170.0:
+            raise ValueError(f"initial_vfov_deg {self.initial_vfov_deg} outside [1, 170]")
+
+    @classmethod
+    def for_variant(cls, variant: str, **overrides) -> "EstimatorConfig":
+        if variant not in VARIANTS:
+            raise ValueError(f"unknown variant {variant!r} (one of {', '.join(VARIANTS)})")
+        return cls(variant=variant, **{**VARIANTS[variant], **overrides})
+
+    def with_(self, **kw) -> "EstimatorConfig":
+        return replace(self, **kw)
+
+
+DESCRIPTIONS: dict[str, str] = {
+    "window_frames": "frames per optimisation window (sliding window, 5.4.3)",
+    "stride_frames": "frames between window starts; window_frames - stride_frames overlap and are blended",
+    "fps": "frame rate of the input, Hz (the cVAE runs at 30 Hz)",
+    "initial_vfov_deg": "vertical field of view the focal length starts from, deg",
+    "iterations": "Adam iterations of the first pass over a window",
+    "refine_iterations": "Adam iterations after each odometry answer (5.5.2)",
+    "lr": "Adam learning rate of latents, initial state and shape",
+    "camera_lr": "Adam learning rate of the camera rotations and centres",
+    "focal_lr": "Adam learning rate of log unit focal",
+    "w_rep": "weight of L_rep, robust reprojection (eq. 5.15)",
+    "w_pose": "weight of L_P, local 3D pose (eq. 5.17, joint form), per m^2",
+    "w_shape": "weight of L_B, body shape (eq. 5.18)",
+    "w_prior": "weight of the latents' -log prior per latent dim",
+    "w_skate": "weight of the contact foot velocity term, per (m/frame)^2",
+    "w_step_plane": "weight of L_S, step planes (eq. 5.13), per m",
+    "w_camera_smooth": "weight of the camera acceleration penalty",
+    "w_upright": "weight of the mean trunk verticality (fixes the world tilt gauge)",
+    "w_overlap": "weight of continuity with the previous window on overlapping frames, per m^2",
+    "w_guess": "weight of the initial guess (IK fit) the first guess_iterations fit, per m^2",
+    "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
+    "robust_scale": "Geman-McClure scale of the reprojection residual, fraction of image height",
+    "schedule": "bias schedule b_i: zero, constant (k) or linear (i * k) (5.5.2, table 5.2)",
+    "bias_k": "k of the bias schedule (thesis default 20)",
+    "bias_scale": "b_RANSAC = bias_scale * b_i: the cVAE side's loss scale for the odometry bias",
+    "s_rt": "s_R/T, rotation vs translation weight in d_cVAE (eq. 5.22)",
+    "max_refinements": "maximum odometry round trips per window",
+    "converge_rotation_deg": "paths agree when the mean rotation difference per pair is below this, deg",
+    "converge_translation_deg": "... and the mean translation direction difference is below this, deg",
+    "odometry_timeout_s": "how long to wait for odometry's biased re-run before going on without it, s",
+    "variant": "ablation variant (thesis table 5.1): " + ", ".join(VARIANTS),
+    "fixed_ground": "HuMoR ground (no z-traversal); needs cVAE weights trained with --fixed-ground",
+    "use_step_planes": "add L_S (step plane estimation, 5.4.2)",
+    "use_odometry": "fuse biased SIFT/RANSAC odometry (5.5)",
+}
+assert set(DESCRIPTIONS) == {f.name for f in fields(EstimatorConfig)}

@@ -1,0 +1,130 @@
+"""Loss terms of the window optimisation (thesis 5.4.3 eq. 5.13-5.19, 5.5.2). Pure torch.
+
+Every term is a mean (per frame, landmark or frame pair) so that its weight does not depend on the
+window length. Units are stated per function; the weights in ``EstimatorConfig`` make them comparable.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+import torch
+
+from ..body.contacts import same_plane_streaks, step_plane_loss
+from ..body.topology import BLAZEPOSE_INDEX, FOOT_JOINTS, JOINT_INDEX
+from .camera import MIN_DEPTH_M, project, relative_motion, to_camera
+
+L_HIP, R_HIP = BLAZEPOSE_INDEX["left_hip"], BLAZEPOSE_INDEX["right_hip"]
+NECK = JOINT_INDEX["neck"]
+
+
+def reprojection_loss(landmarks_w: torch.Tensor, R_wc: torch.Tensor, centre: torch.Tensor, focal_px: torch.Tensor,
+                      image_size: tuple[int, int], keypoints: torch.Tensor, conf: torch.Tensor,
+                      robust_scale: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """L_rep (eq. 5.15), confidence weighted and robust (Geman-McClure on the image-height-normalised
+    residual, scale ``robust_scale``), so gross keypoint outliers cost at most their weight.
+
+    landmarks_w (T, 33, 3) m; keypoints (T, 33, 2) px; conf (T, 33). Returns (loss, per-frame mean
+    pixel error (T,) for reporting; NaN where a frame has no confident keypoint). Points behind the
+    camera add a quadratic penalty on their depth deficit (m^2).
+    """
+    uv, depth = project(landmarks_w, R_wc, centre, focal_px, image_size)
+    h = float(image_size[1])
+    r2 = ((uv - keypoints) / h).square().sum(-1)
+    rho = r2 / (r2 + robust_scale ** 2)
+    wsum = conf.sum().clamp(min=1e-6)
+    behind = torch.relu(MIN_DEPTH_M - depth).square()
+    loss = (rho * conf).sum() / wsum + (behind * (conf > 0)).mean()
+    with torch.no_grad():
+        px = (uv - keypoints).norm(dim=-1)
+        cs = conf.sum(-1)
+        per_frame = torch.where(cs > 0, (px * conf).sum(-1) / cs.clamp(min=1e-6), torch.full_like(cs, float("nan")))
+    return loss, per_frame
+
+
+def local_pose_loss(landmarks_w: torch.Tensor, R_wc: torch.Tensor, centre: torch.Tensor, local3d: torch.Tensor,
+                    conf: torch.Tensor) -> torch.Tensor:
+    """L_P (eq. 5.17 in joint form): the model's landmarks seen from the camera, re-centred on the
+    mid-hip point, against the detector's local pose (camera axes). The camera rotation thereby
+    compensates the root orientation as in 5.17. Confidence-weighted mean squared distance, m^2."""
+    pc = to_camera(landmarks_w, R_wc, centre)
+    pc = pc - 0.5 * (pc[:, L_HIP:L_HIP + 1] + pc[:, R_HIP:R_HIP + 1])
+    d2 = (pc - local3d).square().sum(-1)
+    return (d2 * conf).sum() / conf.sum().clamp(min=1e-6)
+
+
+def shape_loss(beta: torch.Tensor) -> torch.Tensor:
+    """L_B (eq. 5.18): the body shape towards the target (the mean body; the height-normalised
+    shape space has no detector estimate of beta here). Mean square of the coefficients."""
+    return beta.square().mean()
+
+
+def prior_loss(prior_nll: torch.Tensor, latent_size: int) -> torch.Tensor:
+    """Latents under the learned conditional prior: mean -log p(z_t | x_{t-1}) per latent dim (nats)."""
+    return prior_nll.mean() / float(latent_size)
+
+
+def contact_skate_loss(joints: torch.Tensor, contact_prob: torch.Tensor) -> torch.Tensor:
+    """Feet the cVAE predicts in contact do not move (HuMoR's contact velocity term):
+    mean over frames of p_contact * |foot displacement|^2, (m/frame)^2. joints (T, 24, 3), prob (T, 2)."""
+    feet = joints[:, list(FOOT_JOINTS)]
+    d2 = (feet[1:] - feet[:-1]).square().sum(-1)
+    return (contact_prob[1:].detach() * d2).mean()
+
+
+def step_plane_term(joints: torch.Tensor, contact_prob: torch.Tensor, step_plane_prob: torch.Tensor) -> torch.Tensor:
+    """L_S (eq. 5.13) with the streaks from the cVAE's own contact and step-plane predictions
+    (constants in each evaluation, as labels). Mean |height deviation| per contact, m."""
+    c = contact_prob.detach().numpy() > 0.5
+    onset = np.zeros_like(c)
+    onset[0] = c[0]
+    onset[1:] = c[1:] & ~c[:-1]
+    S = step_plane_prob.detach().numpy() > 0.5
+    streaks = same_plane_streaks(onset, S)
+    return step_plane_loss(joints, streaks, reduction="mean")
+
+
+def camera_smoothness_loss(R_wc: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+    """Handheld cameras move smoothly: mean squared second difference of the centres (m/frame^2)^2
+    plus that of the orientation matrices (Frobenius, per frame^2)."""
+    if centre.shape[0] < 3:
+        return centre.new_zeros(())
+    acc = centre[2:] - 2 * centre[1:-1] + centre[:-2]
+    racc = R_wc[2:] - 2 * R_wc[1:-1] + R_wc[:-2]
+    return acc.square().sum(-1).mean() + racc.square().sum((-1, -2)).mean()
+
+
+def odometry_bias_loss(R_wc: torch.Tensor, centre: torch.Tensor, odo_R: torch.Tensor, odo_t: torch.Tensor,
+                       rot_valid: torch.Tensor, trans_known: torch.Tensor, s_rt: float) -> torch.Tensor:
+    """Distance of the cVAE camera path to the odometry deltas (5.5.2, the same form as eq. 5.22):
+    s_RT * |R_cVAE - R_8P|_F + |t_cVAE - t_8P| per frame pair, t as unit directions (the odometry has
+    no scale). odo_R (T-1, 3, 3), odo_t (T-1, 3), masks (T-1,) bool. Mean over the valid pairs."""
+    R_ba, t_ba = relative_motion(R_wc, centre)
+    rv = rot_valid.float()
+    tk = trans_known.float()
+    if rv.sum() == 0:
+        return centre.new_zeros(())
+    dr = (R_ba - odo_R).square().sum((-1, -2)).clamp(min=1e-12).sqrt()
+    tn = t_ba / t_ba.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+    dt = (tn - odo_t).square().sum(-1).clamp(min=1e-12).sqrt()
+    return (s_rt * dr * rv + dt * tk).sum() / rv.sum()
+
+
+def upright_loss(joints: torch.Tensor) -> torch.Tensor:
+    """Gravity: averaged over the window, the trunk (pelvis -> neck) is vertical. Fixes the tilt gauge
+    that reprojection and the local pose leave free (tilting camera and body together changes neither),
+    which otherwise lets a flat walk drift up or down a slope. Squared horizontal part of the mean unit
+    trunk direction (dimensionless); per-frame lean is left free."""
+    trunk = joints[:, NECK] - joints[:, 0]
+    u = trunk / trunk.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+    return u.mean(0)[:2].square().sum()
+
+
+def overlap_loss(joints: torch.Tensor, centre: torch.Tensor, prev_joints: Optional[torch.Tensor],
+                 prev_centre: Optional[torch.Tensor]) -> torch.Tensor:
+    """Continuity with the previous window on the overlapping frames (first frames of this window):
+    mean squared joint and camera-centre distance, m^2."""
+    if prev_joints is None or prev_joints.shape[0] == 0:
+        return joints.new_zeros(())
+    n = prev_joints.shape[0]
+    return (joints[:n] - prev_joints).square().sum(-1).mean() + (centre[:n] - prev_centre).square().sum(-1).mean()

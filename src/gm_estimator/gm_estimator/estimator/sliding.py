@@ -1,0 +1,288 @@
+"""Sliding-window driver of the moving-camera estimator (thesis 5.4.3 windows + 5.5.2 refinement).
+
+Frames arrive one by one (``add_frame``), unbiased odometry deltas too (``add_delta``). When a
+window of ``window_frames`` frames is complete it is initialised (warm-started from the previous
+window's estimate at the shared frame), optimised, refined against odometry with the bias schedule,
+and its first ``stride_frames`` frames are emitted as final ``FrameEstimate``s. The overlap with the
+next window is blended linearly (weights ramp from the old window to the new one) so outputs are
+continuous across windows. Memory is bounded: only the current window's frames, the previous
+window's estimate and the deltas of those frames are kept. ``finish`` flushes the rest.
+
+The odometry round trip is a callable (``request_biased``), so the same driver runs inside the ROS
+node (publish a BiasTarget, wait for the CameraDeltaArray) and offline (call VisualOdometry).
+Without one (or with ``use_odometry`` off) it runs cVAE-only and says so in ``status``.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+import torch
+
+from ..body.rotations import project_to_rotation
+from ..cvae.model import MotionCVAE
+from .config import EstimatorConfig
+from .observations import FrameObservation, OdometryDelta, WindowObservations
+from .refinement import BiasSchedule, path_agreement
+from .window import WindowOdometry, WindowOptimizer, WindowResult
+
+MIN_DETECTED_FRAMES = 5
+"""A window with fewer frames with a person is not optimised: its frames are emitted without a body
+and the next window starts afresh (a new world frame; ``FrameEstimate.restart`` marks it)."""
+
+log = logging.getLogger("gm_estimator.sliding")
+
+
+@dataclass
+class BiasRequest:
+    """What the estimator sends to odometry (gm_msgs/BiasTarget)."""
+
+    window_id: int
+    iteration: int
+    bias_weight: float
+    focal_px: float
+    frame_indices: np.ndarray
+    stamps_ns: np.ndarray
+    R_wc: np.ndarray     # (M, 3, 3)
+    centre: np.ndarray   # (M, 3)
+
+
+@dataclass
+class FrameEstimate:
+    """Output for one frame. joints (24, 3) m world; local_rot (24, 3, 3); root_trans (3,); R_wc (3, 3),
+    centre (3,) T_world_camera; contact (2,) probabilities. Body fields are NaN when ``has_body`` is False."""
+
+    frame_index: int
+    stamp_ns: int
+    window_id: int
+    iteration: int
+    converged: bool
+    final: bool
+    person_detected: bool
+    has_body: bool
+    joints: np.ndarray
+    local_rot: np.ndarray
+    root_trans: np.ndarray
+    beta: np.ndarray
+    R_wc: np.ndarray
+    centre: np.ndarray
+    focal_px: float
+    image_size: tuple[int, int]
+    contact: np.ndarray
+    reprojection_px: float
+    restart: bool = False
+
+
+@dataclass
+class WindowReport:
+    """What happened in one window (for logs and diagnostics)."""
+
+    window_id: int
+    frames: int
+    iterations: int
+    seconds: float
+    refinements: int
+    converged: bool
+    odometry: str          # "used", "timeout", "off", "unavailable"
+    losses: dict = field(default_factory=dict)
+    rotation_agreement_deg: float = float("nan")
+    translation_agreement_deg: float = float("nan")
+
+
+RequestFn = Callable[[BiasRequest], Optional[Sequence[OdometryDelta]]]
+
+
+class SlidingWindowEstimator:
+    def __init__(self, model: MotionCVAE, config: EstimatorConfig, request_biased: Optional[RequestFn] = None,
+                 emit: Optional[Callable[[FrameEstimate], None]] = None,
+                 on_window: Optional[Callable[[WindowReport], None]] = None):
+        self.config = config
+        self.optimizer = WindowOptimizer(model, config)
+        self.schedule = BiasSchedule(config.schedule, config.bias_k)
+        self.request_biased = request_biased
+        self.emit = emit or (lambda f: None)
+        self.on_window = on_window or (lambda r: None)
+        self.frames: list[FrameObservation] = []
+        self.deltas: dict[tuple[int, int], OdometryDelta] = {}
+        self.prev: Optional[WindowResult] = None
+        self.prev_start = 0         # index into self.frames of prev's frame 0 (after trimming)
+        self.prev_meta = (0, False)  # refinement iteration and converged flag of prev
+        self.pending_from = 0       # first index in self.frames not yet emitted as final
+        self.window_id = 0
+        self.restart = True
+        self.reports: list[WindowReport] = []
+
+    # ------------------------------------------------------------------ input
+    def add_frame(self, frame: FrameObservation) -> None:
+        """Append a frame (frame indices must increase; callers drop late or repeated ones)."""
+        if self.frames and frame.frame_index <= self.frames[-1].frame_index:
+            raise ValueError(f"frame {frame.frame_index} after {self.frames[-1].frame_index}: frames must increase")
+        self.frames.append(frame)
+        while len(self.frames) - self._window_start() >= self.config.window_frames:
+            self._run_window(self._window_start(), self.config.window_frames)
+
+    def add_delta(self, delta: OdometryDelta) -> None:
+        """Unbiased odometry delta (iteration 0) for a frame pair."""
+        self.deltas[(int(delta.frame_a), int(delta.frame_b))] = delta
+
+    def finish(self) -> None:
+        """Optimise what is left (a shorter last window) and emit every remaining frame as final."""
+        start = self._window_start()
+        n = len(self.frames) - start
+        if self.prev is not None and n <= self.prev.joints.shape[0] - (start - self.prev_start):
+            # everything left is covered by the previous window: emit its tail
+            self._emit_range(self.pending_from, len(self.frames), None, start)
+        elif n >= 2:
+            self._run_window(start, n, last=True)
+        else:
+            self._emit_range(self.pending_from, len(self.frames), None, start)
+        self.frames.clear()
+        self.deltas.clear()
+        self.prev = None
+        self.pending_from = self.prev_start = 0
+
+    def finish_without_estimate(self) -> None:
+        """After a failure: emit every pending frame without a body and start afresh (never loses frames)."""
+        self.prev = None
+        self.prev_meta = (0, False)
+        self.restart = True
+        self._emit_range(self.pending_from, len(self.frames), None, self.pending_from)
+        self.frames.clear()
+        self.deltas.clear()
+        self.pending_from = self.prev_start = 0
+
+    # ------------------------------------------------------------------ internals
+    def _window_start(self) -> int:
+        if self.prev is None:
+            return self.pending_from
+        return self.prev_start + self.config.stride_frames
+
+    def _odometry(self, obs: WindowObservations) -> Optional[WindowOdometry]:
+        if not self.config.use_odometry:
+            return None
+        return WindowOdometry.from_deltas(obs.frame_indices, list(self.deltas.values()))
+
+    def _run_window(self, start: int, length: int, last: bool = False) -> None:
+        cfg = self.config
+        frames = self.frames[start:start + length]
+        obs = WindowObservations.stack(frames)
+        self.window_id += 1
+        if int(obs.detected.sum()) < MIN_DETECTED_FRAMES:
+            log.warning("window %d: only %d of %d frames with a person; not optimised, estimation restarts",
+                        self.window_id, int(obs.detected.sum()), length)
+            self._emit_range(self.pending_from, start + (length if last else cfg.stride_frames), None, start)
+            self.prev = None
+            self.prev_meta = (0, False)
+            self.restart = True
+            self._trim(start + (length if last else cfg.stride_frames))
+            return
+        odo = self._odometry(obs)
+        prev, offset = (self.prev, start - self.prev_start) if self.prev is not None else (None, 0)
+        state = self.optimizer.initialise(obs, odo, prev, offset)
+        result = self.optimizer.optimise(state, cfg.iterations, odo, 0.0)
+        iteration, converged, status = 0, False, "off"
+        agreement = None
+        if cfg.use_odometry:
+            status = "unavailable" if self.request_biased is None else "used"
+            if self.request_biased is not None:
+                for i in range(1, cfg.max_refinements + 1):
+                    b = self.schedule.weight(i)
+                    answer = self.request_biased(BiasRequest(
+                        self.window_id, i, b, result.focal_px, obs.frame_indices.copy(), obs.stamps_ns.copy(),
+                        result.R_wc.numpy().astype(np.float64), result.centre.numpy().astype(np.float64)))
+                    if answer is None:
+                        status = "timeout"
+                        log.warning("window %d iteration %d: no biased odometry answer; going on cVAE-only",
+                                    self.window_id, i)
+                        break
+                    odo_i = WindowOdometry.from_deltas(obs.frame_indices, list(answer))
+                    result = self.optimizer.optimise(state, cfg.refine_iterations, odo_i, cfg.bias_scale * b)
+                    iteration = i
+                    agreement = path_agreement(result.R_wc, result.centre, odo_i)
+                    if agreement.within(cfg.converge_rotation_deg, cfg.converge_translation_deg):
+                        converged = True
+                        break
+        rep = WindowReport(self.window_id, length, result.iterations, result.seconds, iteration, converged, status,
+                           result.losses,
+                           agreement.rotation_deg if agreement else float("nan"),
+                           agreement.translation_deg if agreement else float("nan"))
+        self.reports.append(rep)
+        self.on_window(rep)
+        end_final = start + (length if last else cfg.stride_frames)
+        self._emit_range(self.pending_from, end_final, (result, start, iteration, converged), start)
+        self.prev, self.prev_start = result, start
+        self.prev_meta = (iteration, converged)
+        self.restart = False
+        self._trim(end_final)
+
+    def _trim(self, keep_from_emitted: int) -> None:
+        """Drop frames (and their deltas) that no later window needs."""
+        self.pending_from = keep_from_emitted
+        drop = min(self.pending_from, self.prev_start if self.prev is not None else self.pending_from)
+        if drop <= 0:
+            return
+        cutoff = self.frames[drop].frame_index if drop < len(self.frames) else None
+        del self.frames[:drop]
+        self.pending_from -= drop
+        self.prev_start -= drop
+        if cutoff is None:
+            self.deltas.clear()
+        else:
+            self.deltas = {k: d for k, d in self.deltas.items() if k[1] >= cutoff}
+
+    def _emit_range(self, lo: int, hi: int, current, cur_start: int) -> None:
+        """Emit frames [lo, hi) as final, blending the previous window's estimate into ``current``'s."""
+        for idx in range(lo, min(hi, len(self.frames))):
+            fr = self.frames[idx]
+            old = self._sample(self.prev, idx - self.prev_start) if self.prev is not None else None
+            new = self._sample(current[0], idx - cur_start) if current is not None else None
+            if old is not None and new is not None:
+                n_ov = self.prev.joints.shape[0] - (cur_start - self.prev_start)
+                a = (idx - cur_start + 1) / (n_ov + 1)
+                body = _blend(old, new, a)
+            else:
+                body = new if new is not None else old
+            it, conv = (current[2], current[3]) if current is not None else self.prev_meta
+            self.emit(self._frame_estimate(fr, body, it, conv))
+            self.restart = False
+
+    @staticmethod
+    def _sample(res: Optional[WindowResult], k: int) -> Optional[dict]:
+        if res is None or not 0 <= k < res.joints.shape[0]:
+            return None
+        return {"joints": res.joints[k].numpy(), "local_rot": res.local_rot[k].numpy(),
+                "root_trans": res.root_trans[k].numpy(), "R_wc": res.R_wc[k].numpy(), "centre": res.centre[k].numpy(),
+                "focal_px": res.focal_px, "contact": res.contact_prob[k].numpy(),
+                "reprojection_px": float(res.reprojection_px[k]), "beta": res.beta.numpy()}
+
+    def _frame_estimate(self, fr: FrameObservation, body: Optional[dict], iteration: int, converged: bool) -> FrameEstimate:
+        nan3 = np.full(3, np.nan)
+        if body is None:
+            last = self.prev
+            R = last.R_wc[-1].numpy() if last is not None else np.eye(3)
+            c = last.centre[-1].numpy() if last is not None else nan3
+            f = last.focal_px if last is not None else float("nan")
+            return FrameEstimate(fr.frame_index, fr.stamp_ns, self.window_id, iteration, False, True,
+                                 fr.person_detected, False, np.full((24, 3), np.nan), np.full((24, 3, 3), np.nan),
+                                 nan3, np.full(0, np.nan), R, c, f, fr.image_size, np.full(2, np.nan), float("nan"),
+                                 self.restart)
+        return FrameEstimate(fr.frame_index, fr.stamp_ns, self.window_id, iteration, converged, True,
+                             fr.person_detected, True, body["joints"], body["local_rot"], body["root_trans"],
+                             body["beta"], body["R_wc"], body["centre"], body["focal_px"], fr.image_size,
+                             body["contact"], body["reprojection_px"], self.restart)
+
+
+def _blend(old: dict, new: dict, a: float) -> dict:
+    """(1 - a) * old + a * new; rotations blended then projected back onto SO(3)."""
+    out = {}
+    for k in old:
+        if k in ("local_rot", "R_wc"):
+            m = torch.as_tensor((1 - a) * old[k] + a * new[k], dtype=torch.float64)
+            out[k] = project_to_rotation(m).numpy().astype(np.float32)
+        elif k == "reprojection_px":
+            out[k] = new[k]
+        else:
+            out[k] = (1 - a) * np.asarray(old[k]) + a * np.asarray(new[k])
+    return out

@@ -1,0 +1,291 @@
+"""One window of the test-time optimisation (thesis 5.4.3): initialise, then Adam over the cVAE
+latents Z, the initial state X_0, the body shape, the unit focal length f and per-frame camera R_t, T_t.
+
+World frame of an estimate (docs/CONVENTIONS.md): z up, metres, fixed by the first window: the first
+camera sits at x = y = 0 looking along +y (yaw 0) and the subject's first stance foot is at z = 0.
+Scale: the body is the height-normalised 1.72 m skeleton, so positions are metric up to the subject's
+true height (the evaluation of 5.6.1 fits one scale anyway).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import numpy as np
+import torch
+
+from ..body import egocentric as ego
+from ..body.keypoints import blazepose_from_skeleton
+from ..body.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
+from ..body.skeleton import DEFAULT_HEIGHT_M, SkeletonModel
+from ..cvae.model import MotionCVAE
+from ..cvae.rollout import default_skeleton, encode_tracking, rollout
+from ..geometry import focal_from_vfov
+from . import initialisation as init
+from . import losses as L
+from .camera import chain_rotations, gravity_aligned_rotation, relative_motion
+from .config import EstimatorConfig
+from .observations import OdometryDelta, WindowObservations
+
+LOG_UNIT_FOCAL_RANGE = (math.log(0.15), math.log(5.0))
+"""Unit focal is kept within [0.15, 5] (vertical FoV ~ 168 deg .. 11 deg) so a bad iterate cannot run away."""
+
+ROBUST_START_FACTOR = 4.0
+"""The reprojection kernel starts this many times wider than ``robust_scale`` and narrows over the
+first pass (graduated non-convexity)."""
+
+
+@dataclass
+class WindowOdometry:
+    """Odometry deltas of a window's consecutive frame pairs (pair k = frames k, k+1).
+
+    rotation (T-1, 3, 3) R_ba; translation (T-1, 3) unit t_ba; rot_valid, trans_known (T-1,) bool."""
+
+    rotation: torch.Tensor
+    translation: torch.Tensor
+    rot_valid: torch.Tensor
+    trans_known: torch.Tensor
+
+    @classmethod
+    def from_deltas(cls, frame_indices: Sequence[int], deltas: Sequence[OdometryDelta]) -> "WindowOdometry":
+        """Match deltas to the window's pairs by (frame_a, frame_b); missing pairs count as invalid."""
+        by_pair = {(int(d.frame_a), int(d.frame_b)): d for d in deltas}
+        n = max(len(frame_indices) - 1, 0)
+        R = torch.eye(3).repeat(n, 1, 1)
+        t = torch.zeros(n, 3)
+        rv = torch.zeros(n, dtype=torch.bool)
+        tk = torch.zeros(n, dtype=torch.bool)
+        for k in range(n):
+            d = by_pair.get((int(frame_indices[k]), int(frame_indices[k + 1])))
+            if d is None or not d.valid:
+                continue
+            R[k] = torch.as_tensor(d.rotation, dtype=torch.float32)
+            rv[k] = True
+            tn = float(np.linalg.norm(d.translation))
+            if d.translation_known and tn > 0:
+                t[k] = torch.as_tensor(np.asarray(d.translation) / tn, dtype=torch.float32)
+                tk[k] = True
+        return cls(R, t, rv, tk)
+
+    @property
+    def num_valid(self) -> int:
+        return int(self.rot_valid.sum())
+
+
+@dataclass
+class WindowResult:
+    """Estimate of one window of T frames (all tensors detached, float32).
+
+    joints (T, 24, 3) m world; local_rot (T, 24, 3, 3) Motion convention; root_trans (T, 3);
+    features (T, F) egocentric state per frame (frame 0 = X_0); R_wc (T, 3, 3), centre (T, 3)
+    T_world_camera; focal_px; contact_prob (T, 2); reprojection_px (T,) (NaN without keypoints);
+    beta (K,); z (T-1, D)."""
+
+    frame_indices: np.ndarray
+    joints: torch.Tensor
+    local_rot: torch.Tensor
+    root_trans: torch.Tensor
+    features: torch.Tensor
+    R_wc: torch.Tensor
+    centre: torch.Tensor
+    focal_px: float
+    contact_prob: torch.Tensor
+    reprojection_px: torch.Tensor
+    beta: torch.Tensor
+    z: torch.Tensor
+    losses: dict = field(default_factory=dict)
+    iterations: int = 0
+    seconds: float = 0.0
+
+    def camera_deltas(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """R_ba (T-1, 3, 3), t_ba (T-1, 3) of the estimated path (CameraDelta convention)."""
+        return relative_motion(self.R_wc, self.centre)
+
+
+@dataclass
+class WindowState:
+    """Optimisation variables of one window and their optimiser (kept across refinement passes)."""
+
+    obs: WindowObservations
+    R_init: torch.Tensor          # (T, 3, 3) camera orientations the rotation offsets apply to
+    omega: torch.Tensor           # (T, 3) axis-angle offsets, R_wc = R_init @ exp(omega)
+    centre: torch.Tensor          # (T, 3)
+    log_f: torch.Tensor           # () log unit focal
+    z: torch.Tensor               # (1, T-1, D)
+    x0: torch.Tensor              # (1, F)
+    root6: torch.Tensor           # (1, 6)
+    root_t: torch.Tensor          # (1, 3)
+    local6: torch.Tensor          # (1, 23, 6)
+    beta: torch.Tensor            # (1, K)
+    optimizer: Optional[torch.optim.Optimizer] = None
+    prev_joints: Optional[torch.Tensor] = None   # (n, 24, 3) previous window's overlap frames
+    prev_centre: Optional[torch.Tensor] = None   # (n, 3)
+    guess_joints: Optional[torch.Tensor] = None  # (T, 24, 3) the initial guess the first iterations fit
+    iterations: int = 0
+    seconds: float = 0.0
+
+
+class WindowOptimizer:
+    """Initialises and optimises windows with one cVAE and one configuration."""
+
+    def __init__(self, model: MotionCVAE, config: EstimatorConfig, skeleton: Optional[SkeletonModel] = None):
+        if bool(config.fixed_ground) != bool(model.config.fixed_ground):
+            raise ValueError(f"variant {config.variant!r} needs a cVAE trained with fixed_ground={config.fixed_ground}; "
+                             f"the loaded weights have fixed_ground={model.config.fixed_ground} "
+                             f"(train one with `gm-train-cvae --fixed-ground` and pass it as the estimator's weights)")
+        self.model = model
+        self.config = config
+        self.skeleton = skeleton or default_skeleton()
+        for p in model.parameters():
+            p.requires_grad_(False)
+
+    # ------------------------------------------------------------------ initialisation
+    def initialise(self, obs: WindowObservations, odometry: Optional[WindowOdometry] = None,
+                   prev: Optional[WindowResult] = None, prev_offset: int = 0) -> WindowState:
+        """Initial guess (initialisation.py) and its encoding into latents.
+
+        ``prev``/``prev_offset``: warm start from the previous window, whose frame ``prev_offset`` is
+        this window's frame 0; its frames from there on are kept as they were estimated."""
+        cfg = self.config
+        T = obs.num_frames
+        H = obs.image_size[1]
+        with torch.no_grad():
+            if prev is not None:
+                unit_f = prev.focal_px / H
+            else:
+                unit_f = focal_from_vfov(cfg.initial_vfov_deg, 1.0)
+            f_px = unit_f * H
+            tau, _ = init.lift_translation(obs.keypoints, obs.keypoint_conf, obs.local3d, obs.local3d_conf, f_px,
+                                           obs.image_size)
+            n_keep = 0 if prev is None else min(prev.joints.shape[0] - prev_offset, T)
+            R_wc = torch.zeros(T, 3, 3)
+            if n_keep:
+                R_wc[:n_keep] = prev.R_wc[prev_offset:prev_offset + n_keep]
+            else:
+                up = init.up_in_camera(obs.local3d, obs.local3d_conf, obs.detected)
+                R_wc[0] = gravity_aligned_rotation(torch.as_tensor(up, dtype=torch.float32))
+            start = max(n_keep, 1)
+            for t in range(start, T):
+                use = cfg.use_odometry and odometry is not None and bool(odometry.rot_valid[t - 1])
+                R_wc[t] = R_wc[t - 1] @ odometry.rotation[t - 1].T if use else R_wc[t - 1]
+            pc = init.smooth_over_time(obs.local3d + tau[:, None], init.LANDMARK_SMOOTH_FRAMES)
+            C = torch.as_tensor(init.stance_foot_camera_path(pc, R_wc.double().numpy(), obs.detected), dtype=torch.float32)
+            if n_keep:
+                C = C - C[n_keep - 1] + prev.centre[prev_offset + n_keep - 1]
+                C[:n_keep] = prev.centre[prev_offset:prev_offset + n_keep]
+            lm_w = np.einsum("tij,tnj->tni", R_wc.double().numpy(), pc) + C.double().numpy()[:, None]
+        new = slice(n_keep, T)
+        if T - n_keep > 0:
+            fit = init.fit_skeleton(lm_w[new], obs.keypoint_conf[new] * obs.detected[new, None], self.skeleton)
+            local_rot = fit.local_rot
+            root_trans = fit.root_trans
+        else:
+            local_rot = torch.zeros(0, 24, 3, 3)
+            root_trans = torch.zeros(0, 3)
+        with torch.no_grad():
+            if n_keep:
+                local_rot = torch.cat([prev.local_rot[prev_offset:prev_offset + n_keep], local_rot])
+                root_trans = torch.cat([prev.root_trans[prev_offset:prev_offset + n_keep], root_trans])
+            beta = prev.beta[None].clone() if prev is not None else self.skeleton.zero_beta(1)
+            joints, _ = self.skeleton.forward_kinematics(beta, local_rot[None], root_trans[None])
+            st = ego.egocentrize(local_rot[None, :, 0], root_trans[None], local_rot[None], joints, fps=cfg.fps,
+                                 fixed_ground=cfg.fixed_ground)
+            feats = ego.to_features(st)  # (1, T-1, F)
+            x0 = prev.features[prev_offset][None].clone() if prev is not None else feats[:, 0].clone()
+            ini = ego.InitialState(local_rot[None, 0, 0], root_trans[None, 0], local_rot[None, 0, 1:])
+            z = encode_tracking(self.model, x0, ini, feats, local_rot[None, 1:, 0], root_trans[None, 1:])
+        state = WindowState(
+            obs=obs, R_init=R_wc, omega=torch.zeros(T, 3), centre=C.clone(),
+            log_f=torch.tensor(math.log(unit_f)), z=z.clone(), x0=x0,
+            root6=matrix_to_rot6d(local_rot[None, 0, 0]).clone(), root_t=root_trans[None, 0].clone(),
+            local6=matrix_to_rot6d(local_rot[None, 0, 1:]).clone(), beta=beta.clone())
+        state.guess_joints = joints[0].clone()
+        if n_keep:
+            state.prev_joints = prev.joints[prev_offset:prev_offset + n_keep].clone()
+            state.prev_centre = prev.centre[prev_offset:prev_offset + n_keep].clone()
+        for p in self._params(state):
+            p.requires_grad_(True)
+        return state
+
+    @staticmethod
+    def _params(s: WindowState) -> list[torch.Tensor]:
+        return [s.z, s.x0, s.root6, s.root_t, s.local6, s.beta, s.omega, s.centre, s.log_f]
+
+    def _optimizer(self, s: WindowState) -> torch.optim.Optimizer:
+        if s.optimizer is None:
+            cfg = self.config
+            s.optimizer = torch.optim.Adam([
+                {"params": [s.z, s.x0, s.root6, s.root_t, s.local6, s.beta], "lr": cfg.lr},
+                {"params": [s.omega, s.centre], "lr": cfg.camera_lr},
+                {"params": [s.log_f], "lr": cfg.focal_lr}])
+        return s.optimizer
+
+    # ------------------------------------------------------------------ objective
+    def _evaluate(self, s: WindowState, odometry: Optional[WindowOdometry], b_ransac: float):
+        cfg = self.config
+        obs = s.obs
+        H = obs.image_size[1]
+        R_wc = s.R_init @ axis_angle_to_matrix(s.omega)
+        ini = ego.InitialState(rot6d_to_matrix(s.root6), s.root_t, rot6d_to_matrix(s.local6))
+        r = rollout(self.model, s.x0, ini, s.z, fixed_ground=cfg.fixed_ground, beta=s.beta, skeleton=self.skeleton)
+        j, g = r.joints[0], r.global_rot[0]
+        lm = blazepose_from_skeleton(j, g, DEFAULT_HEIGHT_M)
+        f_px = torch.exp(s.log_f) * H
+        kp = torch.as_tensor(obs.keypoints, dtype=torch.float32)
+        kc = torch.as_tensor(obs.keypoint_conf * obs.detected[:, None], dtype=torch.float32)
+        l3 = torch.as_tensor(obs.local3d, dtype=torch.float32)
+        lc = torch.as_tensor(obs.local3d_conf * obs.detected[:, None], dtype=torch.float32)
+        terms = {}
+        # Coarse to fine: a wide robust kernel first, so that a rough start still feels every keypoint.
+        anneal = min(s.iterations / max(cfg.iterations, 1), 1.0)
+        scale = cfg.robust_scale * (ROBUST_START_FACTOR ** (1.0 - anneal))
+        terms["rep"], px = L.reprojection_loss(lm, R_wc, s.centre, f_px, obs.image_size, kp, kc, scale)
+        terms["pose"] = L.local_pose_loss(lm, R_wc, s.centre, l3, lc)
+        terms["shape"] = L.shape_loss(s.beta)
+        terms["prior"] = L.prior_loss(r.prior_nll[0], self.model.config.latent)
+        terms["skate"] = L.contact_skate_loss(j, r.contact_prob[0])
+        terms["camera_smooth"] = L.camera_smoothness_loss(R_wc, s.centre)
+        terms["overlap"] = L.overlap_loss(j, s.centre, s.prev_joints, s.prev_centre)
+        terms["upright"] = L.upright_loss(j)
+        if cfg.use_step_planes:
+            terms["step_plane"] = L.step_plane_term(j, r.contact_prob[0], r.step_plane_prob[0])
+        w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
+             "camera_smooth": cfg.w_camera_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane}
+        if s.guess_joints is not None and s.iterations < cfg.guess_iterations:
+            terms["guess"] = (j - s.guess_joints).square().sum(-1).mean()
+            w["guess"] = cfg.w_guess
+        if odometry is not None and b_ransac > 0 and odometry.num_valid:
+            terms["bias"] = L.odometry_bias_loss(R_wc, s.centre, odometry.rotation, odometry.translation,
+                                                 odometry.rot_valid, odometry.trans_known, cfg.s_rt)
+            w["bias"] = b_ransac
+        total = sum(w[k] * v for k, v in terms.items())
+        return total, terms, r, R_wc, f_px, px
+
+    def optimise(self, s: WindowState, iterations: int, odometry: Optional[WindowOdometry] = None,
+                 b_ransac: float = 0.0) -> WindowResult:
+        """Run ``iterations`` Adam steps (continuing the state's optimiser) and return the estimate."""
+        opt = self._optimizer(s)
+        t0 = time.perf_counter()
+        for _ in range(int(iterations)):
+            opt.zero_grad(set_to_none=True)
+            total, _, _, _, _, _ = self._evaluate(s, odometry, b_ransac)
+            if not torch.isfinite(total):
+                raise FloatingPointError("window objective is not finite")
+            total.backward()
+            opt.step()
+            with torch.no_grad():
+                s.log_f.clamp_(*LOG_UNIT_FOCAL_RANGE)
+            s.iterations += 1
+        s.seconds += time.perf_counter() - t0
+        with torch.no_grad():
+            total, terms, r, R_wc, f_px, px = self._evaluate(s, odometry, b_ransac)
+        return WindowResult(
+            frame_indices=s.obs.frame_indices.copy(), joints=r.joints[0].detach().clone(),
+            local_rot=r.local_rot[0].detach().clone(), root_trans=r.root_trans[0].detach().clone(),
+            features=r.features[0].detach().clone(), R_wc=R_wc.detach().clone(), centre=s.centre.detach().clone(),
+            focal_px=float(f_px), contact_prob=r.contact_prob[0].detach().clone(), reprojection_px=px.detach().clone(),
+            beta=s.beta[0].detach().clone(), z=s.z[0].detach().clone(),
+            losses={k: float(v) for k, v in terms.items()} | {"total": float(total)},
+            iterations=s.iterations, seconds=s.seconds)

@@ -1,0 +1,54 @@
+"""gm-run with an estimator variant end to end: a generated PFST-style bag through the simulated
+detector, odometry and the estimator over DDS, recorded, read back and scored (thesis 5.6.1)."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from gm_detect.bag import BagReader
+
+FAST = ["--set", "window_frames=20", "--set", "stride_frames=10", "--set", "iterations=8",
+        "--set", "refine_iterations=2", "--set", "max_refinements=1", "--set", "flush_idle_s=1.0"]
+
+
+@pytest.fixture(scope="module")
+def tiny_bag(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bag") / "tiny"
+    r = subprocess.run([sys.executable, "-m", "gm_eval.synth_cli", "--terrain", "flat", "--path", "follow-fast",
+                        "--vfov", "90", "--seed", "3", "--duration", "1.2", "--width", "270", "--height", "480",
+                        "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out
+
+
+def test_gm_run_complete_estimates_and_scores_every_frame(tiny_bag, tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(tiny_bag), "--out", str(out),
+                        "--variant", "complete", "--json", str(tmp_path / "s.json"), *FAST],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads((tmp_path / "s.json").read_text())
+    with BagReader(tiny_bag) as b:
+        n = b.topics()["/camera/image/compressed"].count
+    assert summary["estimates_final"] == n and summary["variant"] == "complete"
+    s = summary["scores"]
+    assert all(s[k] is not None and s[k] >= 0 for k in ("subject_mean_position_error_mm",
+                                                           "camera_path_position_error_mm", "fov_error_deg",
+                                                           "root_relative_mpjpe_mm")), s
+    with BagReader(out) as b:
+        topics = b.topics()
+        assert topics["/estimator/global"].count >= n
+        assert topics["/estimator/bias_target"].count >= 1 and topics["/odometry/biased"].count >= 1
+    # a second library reads the same bag
+    from mcap.reader import make_reader
+    mcap = next(out.glob("*.mcap"))
+    with open(mcap, "rb") as f:
+        chans = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    assert "/estimator/global" in chans
+
+
+def test_gm_run_refuses_fixed_ground_with_z_traversal_weights(tiny_bag, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(tiny_bag), "--out", str(tmp_path / "o"),
+                        "--variant", "fixed_ground"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "fixed-ground" in r.stderr and len(r.stderr.strip().splitlines()) == 1

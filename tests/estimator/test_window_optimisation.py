@@ -1,0 +1,144 @@
+"""The window optimisation and the sliding-window driver (thesis 5.4.3, 5.5.2) on a synthetic walk
+filmed by a following camera, with the simulated detector's noise."""
+import numpy as np
+import pytest
+import torch
+
+from gm_estimator.cvae.rollout import load_pretrained
+from gm_estimator.estimator.config import EstimatorConfig
+from gm_estimator.estimator.observations import WindowObservations
+from gm_estimator.estimator.sliding import SlidingWindowEstimator
+from gm_estimator.estimator.window import WindowOdometry, WindowOptimizer
+from gm_eval.metrics import camera_path_error, subject_position_error
+
+from .synthetic_window import walk_scene
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_pretrained()
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return walk_scene(30)
+
+
+def _window(model, scene, variant="cvae_ransac", **kw):
+    frames, deltas, truth = scene
+    cfg = EstimatorConfig.for_variant(variant, window_frames=len(frames), stride_frames=len(frames) - 1, **kw)
+    opt = WindowOptimizer(model, cfg)
+    obs = WindowObservations.stack(frames)
+    odo = WindowOdometry.from_deltas(obs.frame_indices, deltas)
+    return opt, opt.initialise(obs, odo), odo, truth
+
+
+def test_optimisation_lowers_the_reprojection_error_of_the_initial_guess(model, scene):
+    opt, state, odo, truth = _window(model, scene)
+    before = np.nanmean(opt.optimise(state, 0, odo).reprojection_px.numpy())
+    after = opt.optimise(state, 30, odo)
+    err = np.nanmean(after.reprojection_px.numpy())
+    assert err < 0.6 * before and err < 20.0, (before, err)
+    assert after.iterations == 30 and np.isfinite(after.joints.numpy()).all()
+
+
+def test_estimated_subject_and_camera_paths_follow_the_truth(model, scene):
+    """Global estimate within bounds a broken optimiser (or a static-camera answer) cannot meet."""
+    opt, state, odo, truth = _window(model, scene)
+    r = opt.optimise(state, 30, odo)
+    subj = subject_position_error(r.root_trans.numpy(), truth["root"]).error_mm
+    cam = camera_path_error(r.centre.numpy(), truth["centres"]).error_mm
+    assert subj < 150 and cam < 150, (subj, cam)
+    travelled = np.linalg.norm(truth["centres"][-1] - truth["centres"][0])
+    est = np.linalg.norm((r.centre[-1] - r.centre[0]).numpy())
+    assert 0.5 * travelled < est < 2.0 * travelled  # the camera moves with the walker, metric scale
+
+
+def test_gradients_reach_latents_camera_and_focal(model, scene):
+    opt, state, odo, _ = _window(model, scene, variant="complete")
+    total, terms, *_ = opt._evaluate(state, odo, 1.0)
+    total.backward()
+    for name in ("z", "x0", "omega", "centre", "log_f", "beta"):
+        g = getattr(state, name).grad
+        assert g is not None and torch.isfinite(g).all() and g.abs().sum() > 0, name
+    assert {"rep", "pose", "prior", "bias", "step_plane", "upright"} <= set(terms)
+
+
+def test_fixed_ground_variant_needs_a_model_trained_for_it(model):
+    with pytest.raises(ValueError, match="fixed_ground"):
+        WindowOptimizer(model, EstimatorConfig.for_variant("fixed_ground"))
+
+
+def _run_sliding(model, frames, deltas, request=None, **kw):
+    cfg = EstimatorConfig.for_variant(kw.pop("variant", "cvae_ransac"), **kw)
+    out, reports = [], []
+    est = SlidingWindowEstimator(model, cfg, request, out.append, reports.append)
+    for d in deltas:
+        est.add_delta(d)
+    peak = 0
+    for f in frames:
+        est.add_frame(f)
+        peak = max(peak, len(est.frames))
+    est.finish()
+    return out, reports, peak
+
+
+def test_sliding_windows_emit_every_frame_once_in_order_and_bounded(model):
+    frames, deltas, _ = walk_scene(40, seed=1)
+    out, reports, peak = _run_sliding(model, frames, deltas, window_frames=16, stride_frames=8, iterations=3,
+                                      refine_iterations=1)
+    assert [o.frame_index for o in out] == list(range(40))
+    assert all(o.final for o in out)
+    assert len(reports) >= 4 and peak <= 16 + 8  # memory: one window plus one stride of frames
+    J = np.array([o.joints for o in out if o.has_body])
+    step = np.linalg.norm(np.diff(J[:, 0], axis=0), axis=-1)
+    assert step.max() < 0.25  # blended across window boundaries: no jumps (walking moves ~4 cm/frame)
+
+
+def test_refinement_sends_growing_biases_and_uses_the_answers(model):
+    """5.5.2: b_i = i * k to odometry, matched by window id and iteration; answers enter the loss."""
+    frames, deltas, _ = walk_scene(24, seed=2)
+    requests = []
+
+    def odometry(req):
+        requests.append((req.window_id, req.iteration, req.bias_weight, len(req.frame_indices)))
+        return [d for d in deltas if d.frame_a in set(req.frame_indices.tolist())]
+
+    out, reports, _ = _run_sliding(model, frames, deltas, odometry, window_frames=24, stride_frames=12,
+                                   iterations=2, refine_iterations=1, max_refinements=3,
+                                   converge_rotation_deg=-1.0)  # never converged: every iteration runs
+    assert [r[:3] for r in requests] == [(1, 1, 20.0), (1, 2, 40.0), (1, 3, 60.0)]
+    assert requests[0][3] == 24
+    assert reports[0].refinements == 3 and reports[0].odometry == "used"
+    assert {o.iteration for o in out} == {3}
+
+
+def test_a_missing_odometry_answer_degrades_to_cvae_only(model):
+    frames, deltas, _ = walk_scene(20, seed=3)
+    out, reports, _ = _run_sliding(model, frames, deltas, lambda req: None, window_frames=20, stride_frames=10,
+                                   iterations=2)
+    assert reports[0].odometry == "timeout" and reports[0].refinements == 0
+    assert len(out) == 20 and all(o.has_body for o in out)
+
+
+def test_frames_without_a_person_still_come_out(model):
+    frames, deltas, _ = walk_scene(24, seed=4)
+    from gm_estimator.estimator.observations import FrameObservation
+    for k in range(8, 11):
+        frames[k] = FrameObservation.empty(k, frames[k].stamp_ns, frames[k].image_size)
+    out, _, _ = _run_sliding(model, frames, deltas, window_frames=24, stride_frames=12, iterations=2,
+                             refine_iterations=1)
+    assert [o.frame_index for o in out] == list(range(24))
+    assert [o.person_detected for o in out[8:11]] == [False] * 3
+    assert all(o.has_body for o in out)  # the motion prior carries the body through the gap
+
+
+def test_a_window_without_any_person_is_emitted_without_a_body_and_restarts(model):
+    from gm_estimator.estimator.observations import FrameObservation
+    frames = [FrameObservation.empty(k, k, (540, 960)) for k in range(12)]
+    out, reports, _ = _run_sliding(model, frames, [], window_frames=8, stride_frames=4, iterations=1)
+    assert [o.frame_index for o in out] == list(range(12))
+    assert not any(o.has_body for o in out) and reports == []
+    assert out[0].restart
