@@ -30,6 +30,7 @@ setup(
             'gm-bench = gm_eval.bench:main',
             'gm-report = gm_eval.report:main',
             'gm-export = gm_eval.export:main',
+            'gm-estimate = gm_eval.offline:main',
         ],
     },
 )

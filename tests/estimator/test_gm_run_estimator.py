@@ -22,13 +22,19 @@ def tiny_bag(tmp_path_factory):
     return out
 
 
-def test_gm_run_complete_estimates_and_scores_every_frame(tiny_bag, tmp_path):
+@pytest.fixture(scope="module")
+def complete_run(tiny_bag, tmp_path_factory):
+    tmp_path = tmp_path_factory.mktemp("run")
     out = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(tiny_bag), "--out", str(out),
                         "--variant", "complete", "--json", str(tmp_path / "s.json"), *FAST],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
-    summary = json.loads((tmp_path / "s.json").read_text())
+    return out, json.loads((tmp_path / "s.json").read_text())
+
+
+def test_gm_run_complete_estimates_and_scores_every_frame(tiny_bag, complete_run):
+    out, summary = complete_run
     with BagReader(tiny_bag) as b:
         n = b.topics()["/camera/image/compressed"].count
     assert summary["estimates_final"] == n and summary["variant"] == "complete"
@@ -52,3 +58,22 @@ def test_gm_run_refuses_fixed_ground_with_z_traversal_weights(tiny_bag, tmp_path
     r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(tiny_bag), "--out", str(tmp_path / "o"),
                         "--variant", "fixed_ground"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "fixed-ground" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def _offline(bag, run, out):
+    return subprocess.run([sys.executable, "-m", "gm_eval.offline", "--bag", str(bag), "--detections", str(run),
+                           "--out", str(out), "--variant", "complete", "--no-progress", *FAST[:-2]],
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_offline_estimator_is_deterministic_and_scored_like_gm_run(tiny_bag, complete_run, tmp_path):
+    """gm-estimate: the same cores without ROS; for fixed inputs the result does not depend on timing."""
+    from gm_eval.score import load_estimate, load_ground_truth, score_run
+    run, _ = complete_run
+    a, b = _offline(tiny_bag, run, tmp_path / "a"), _offline(tiny_bag, run, tmp_path / "b")
+    assert a.returncode == 0 and b.returncode == 0, a.stderr[-2000:]
+    sa, sb = json.loads(a.stdout), json.loads(b.stdout)
+    assert sa["scores"] == sb["scores"]
+    res = score_run(load_ground_truth(tiny_bag), load_estimate(tmp_path / "a"))
+    assert res.frames_scored == sa["frames"] > 0
+    assert abs(res.subject_mean_position_error_mm - sa["scores"]["subject_mean_position_error_mm"]) < 1e-6

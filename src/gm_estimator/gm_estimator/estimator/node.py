@@ -16,6 +16,20 @@ CameraDeltaArray with the same window id and iteration; with no odometry subscri
 and runs cVAE-only (logged once). When no frame arrives for ``flush_idle_s`` the pending frames are
 optimised and published (end of a stream); on SIGINT/SIGTERM the same happens before exit, bounded by
 ``shutdown_timeout_s``, so nothing already received is lost.
+
+Live mode (issue 10; every switch is off by default, ``gm-live`` turns them on):
+  ``provisional_estimates``: on arrival, each frame gets a quick non-final estimate (``window_id`` 0,
+  ``final`` false): the camera of the newest optimised frame moved on by the odometry rotations received
+  since and its last velocity, the body of that frame moved to the mid-hip lifted from this frame's
+  keypoints (``initialisation.lift_translation``); no optimisation, so it is out within milliseconds;
+  ``first_pass_estimates``: after a window's first optimisation pass (before odometry refinement) its
+  frames are published non-final (``window_id`` > 0, ``final`` false); the final ones follow;
+  ``max_lag_s``: a frame whose stamp is older than this when the worker reaches it is dropped (it keeps
+  its provisional estimate only) and counted (``degraded.dropped_behind``), so the backlog is bounded;
+  ``max_gap_frames``: missing frames up to this many are filled with empty observations (the cVAE
+  carries the body through), a longer gap ends the window chain and a new one starts.
+Diagnostics (gm_estimator.diagnostics) on /diagnostics: rates in and out, queue depth, dropped and
+repaired inputs, the last window's iterations and seconds, whether odometry answers.
 """
 from __future__ import annotations
 
@@ -30,9 +44,12 @@ from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray, GlobalEstimat
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from ..body.topology import NUM_BLAZEPOSE
 from ..cvae.rollout import load_pretrained
+from ..diagnostics import Diagnostics
 from ..ros_runtime import declare, run_main
 from .config import DESCRIPTIONS, SCHEDULES, VARIANTS, EstimatorConfig
+from .observations import FrameObservation
 from .pairing import FramePairer
 from .ros_messages import bias_target_msg, delta_from_msg, frame_from_msgs, global_estimate_msg, markers_msg
 from .sliding import BiasRequest, FrameEstimate, SlidingWindowEstimator, WindowReport
@@ -46,6 +63,11 @@ _RANGES = {  # (low, high) for numeric parameters
 }
 QUEUE_DEPTH = 200
 STATUS_PERIOD_S = 5.0
+WALL_CLOCK_STAMP_S = 3600.0
+"""A stamp within this many seconds of the wall clock is taken as a capture time (live); older stamps
+(bags, simulated time) are aged by their arrival time instead."""
+RECENT_DELTAS = 600
+"""Odometry rotations kept for the provisional estimates (frames)."""
 
 
 class EstimatorNode(Node):
@@ -74,6 +96,15 @@ class EstimatorNode(Node):
                                     "delta before it is used without (variants with odometry), s", low=0.0, high=60.0)
         self.shutdown_timeout_s = declare(self, "shutdown_timeout_s", 120.0, "at shutdown, time allowed to "
                                           "finish pending frames, s", low=0.0, high=3600.0)
+        self.provisional = declare(self, "provisional_estimates", False, "live: publish a quick non-final "
+                                   "estimate of each frame on arrival (window_id 0; extrapolated, not optimised)")
+        self.first_pass = declare(self, "first_pass_estimates", False, "live: publish non-final estimates of "
+                                  "a window's frames after its first optimisation pass, before refinement")
+        self.max_lag_s = declare(self, "max_lag_s", 0.0, "live: drop a frame older than this (stamp to now) "
+                                 "when the optimisation reaches it, s (0 = never drop)", low=0.0, high=3600.0)
+        self.max_gap_frames = declare(self, "max_gap_frames", -1, "missing frames up to this many are filled "
+                                      "with empty observations; a longer gap restarts the window chain "
+                                      "(-1 = frames are used as they come)", low=-1, high=1000)
         topics = {k: declare(self, k, v, d) for k, v, d in (
             ("keypoints_topic", "/detections/keypoints2d", "gm_msgs/Keypoints2D input"),
             ("pose_topic", "/detections/pose3d", "gm_msgs/LocalPose3D input"),
@@ -84,7 +115,11 @@ class EstimatorNode(Node):
             ("markers_topic", "/estimator/markers", "visualization_msgs/MarkerArray output ('' disables)"))}
         torch.set_num_threads(int(threads))
         model = load_pretrained(weights or None)
-        self.estimator = SlidingWindowEstimator(model, self.config, self._request_biased, self._emit, self._on_window)
+        self.diag = Diagnostics.declare(self, "gm_estimator", log_period_s=STATUS_PERIOD_S, status_keys=(
+            "frames_in_hz", "estimates_out_hz", "provisional_out_hz", "frames_in", "estimates_out", "windows",
+            "queue_depth", "window_seconds", "window_iterations", "odometry", "lag_s", "errors"))
+        self.estimator = SlidingWindowEstimator(model, self.config, self._request_biased, self._emit, self._on_window,
+                                                emit_first_pass=self._emit_first_pass if self.first_pass else None)
         qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(Keypoints2D, topics["keypoints_topic"], self._on_keypoints, qos)
         self.create_subscription(LocalPose3D, topics["pose_topic"], self._on_pose, qos)
@@ -104,6 +139,17 @@ class EstimatorNode(Node):
         self.told_cvae_only = False
         self.seen_deltas: set[int] = set()
         self.first_frame_seen = False  # the first frame of a stream has no delta to wait for
+        self.held: list = []  # worker: frames waiting for their unbiased odometry delta
+        self.last_added: int | None = None  # worker: the newest frame index in the window chain
+        self.snapshot: tuple | None = None  # (newest, previous) FrameEstimate with a body, for provisionals
+        self.rotations: dict[int, tuple[int, object]] = {}  # frame_a -> (frame_b, R_ba) of unbiased deltas
+        self.odometry_answers = True
+        self.diag.gauge("queue_depth", lambda: self.work.qsize() + len(self.held))
+        self.diag.gauge("windows", lambda: self.windows)
+        self.diag.gauge("errors", lambda: self.errors)
+        self.diag.gauge("published", lambda: self.published)
+        for k in ("late", "duplicate", "without_pose"):
+            self.diag.gauge(f"pairing_{k}", lambda k=k: self.pairer.counts[k])
         # Publishers last: a player pacing on global_topic starts once it sees this publisher, and by
         # then the subscriptions above exist.
         self.pub_global = self.create_publisher(GlobalEstimate, topics["global_topic"], qos)
@@ -115,26 +161,56 @@ class EstimatorNode(Node):
         self.worker = threading.Thread(target=self._work, name="gm_estimator_worker", daemon=True)
         self.worker.start()
         self.create_timer(0.25, self._check_idle)
-        self.create_timer(STATUS_PERIOD_S, self._status)
         self.get_logger().info(f"mode {self.mode}, variant {self.config.variant}, window {self.config.window_frames} "
                                f"stride {self.config.stride_frames}, odometry {'on' if self.config.use_odometry else 'off'}")
 
     # ---------------------------------------------------------------- subscriptions (executor thread)
     def _on_keypoints(self, msg):
         self.detector = msg.detector
+        before = dict(self.pairer.counts)
         self._queue_frames(self.pairer.add_keypoints(msg.frame_index, msg))
+        for kind in ("late", "duplicate"):
+            if self.pairer.counts[kind] > before[kind]:
+                self.diag.degrade(f"{kind}_frame", f"keypoints of frame {msg.frame_index} arrived {kind} "
+                                  "(the frame stream must increase): dropped")
 
     def _on_pose(self, msg):
         self._queue_frames(self.pairer.add_pose(msg.frame_index, msg))
 
     def _queue_frames(self, paired):
         for p in paired:
-            self.work.put(("frame", frame_from_msgs(p.keypoints, p.pose)))
+            try:
+                f = self._frame(p)
+            except (ValueError, TypeError) as exc:  # e.g. u and v of different lengths: skip, never die
+                self.diag.degrade("malformed_detection", f"frame {p.frame_index}: {exc}")
+                continue
+            self.diag.tick("frames_in")
+            if self.provisional:
+                self._publish_provisional(f)
+            self.work.put(("frame", (f, time.monotonic())))
             self.pending += 1
             self.last_frame_time = time.monotonic()
 
+    def _frame(self, p) -> FrameObservation:
+        kp = p.keypoints
+        if kp.person_detected and not (len(kp.u) == len(kp.v) == len(kp.confidence) == NUM_BLAZEPOSE):
+            self.diag.degrade("malformed_detection", f"frame {p.frame_index}: {len(kp.u)}/{len(kp.v)}/"
+                              f"{len(kp.confidence)} u/v/confidence values, expected {NUM_BLAZEPOSE}: no person")
+        f = frame_from_msgs(kp, p.pose)
+        if f.repaired_values:
+            self.diag.degrade("non_finite_values", f"frame {f.frame_index}: {f.repaired_values} landmarks with "
+                              "NaN/inf values were given confidence 0", n=f.repaired_values)
+        if not f.person_detected:
+            self.diag.count("frames_without_person")
+        return f
+
     def _on_delta(self, msg):
-        self.work.put(("delta", delta_from_msg(msg)))
+        d = delta_from_msg(msg)
+        if self.provisional and d.valid:
+            self.rotations[int(d.frame_a)] = (int(d.frame_b), d.rotation)
+            if len(self.rotations) > RECENT_DELTAS:
+                self.rotations.pop(min(self.rotations))
+        self.work.put(("delta", d))
 
     def _on_biased(self, msg):
         with self.answer_cv:
@@ -150,33 +226,92 @@ class EstimatorNode(Node):
             self.last_frame_time = None
 
     def _status(self):
-        c = self.pairer.counts
-        self.get_logger().info(f"published {self.published} frames, {self.windows} windows, queue {self.work.qsize()}, "
-                               f"late {c['late']}, duplicate {c['duplicate']}, without pose {c['without_pose']}, "
-                               f"errors {self.errors}")
+        self.diag.log_status()
+
+    # ---------------------------------------------------------------- live: provisional estimates
+    def _publish_provisional(self, f: FrameObservation):
+        e = self._provisional(f)
+        if e is not None:
+            self.pub_global.publish(global_estimate_msg(e, mode=self.mode, variant=self.config.variant,
+                                                        detector=self.detector))
+            self.diag.tick("provisional_out")
+
+    def _provisional(self, f: FrameObservation):
+        """Extrapolated estimate of a frame no window has reached (see the module docstring)."""
+        import numpy as np
+
+        from .initialisation import lift_translation
+        from .sliding import FrameEstimate
+
+        snap = self.snapshot
+        if snap is None or f.frame_index <= snap[0].frame_index:
+            return None
+        last, before = snap
+        steps = f.frame_index - last.frame_index
+        R = np.asarray(last.R_wc, np.float64)
+        cur = last.frame_index
+        while cur < f.frame_index and cur in self.rotations:  # chain the odometry rotations received so far
+            b, R_ba = self.rotations[cur]
+            if b > f.frame_index:
+                break
+            R, cur = R @ np.asarray(R_ba).T, b
+        vel = np.zeros(3)
+        if before is not None and last.frame_index > before.frame_index:
+            vel = (np.asarray(last.centre) - np.asarray(before.centre)) / (last.frame_index - before.frame_index)
+        c = np.asarray(last.centre, np.float64) + vel * steps
+        body = None
+        if f.person_detected and last.has_body and np.isfinite(last.focal_px):
+            tau, ok = lift_translation(f.keypoints_px[None], f.keypoint_conf[None], f.local3d[None],
+                                       f.local3d_conf[None], last.focal_px, f.image_size)
+            if ok[0]:
+                shift = R @ tau[0] + c - np.asarray(last.joints[0], np.float64)
+                body = (np.asarray(last.joints) + shift, np.asarray(last.root_trans) + shift)
+        nan = float("nan")
+        if body is None:
+            return FrameEstimate(f.frame_index, f.stamp_ns, 0, 0, False, False, f.person_detected, False,
+                                 np.full((24, 3), nan), np.full((24, 3, 3), nan), np.full(3, nan), np.full(0, nan),
+                                 R, c, last.focal_px, f.image_size, np.full(2, nan), nan)
+        return FrameEstimate(f.frame_index, f.stamp_ns, 0, 0, False, False, True, True, body[0], last.local_rot,
+                             body[1], last.beta, R, c, last.focal_px, f.image_size, last.contact, nan)
+
+    def _remember(self, e: FrameEstimate):
+        if not e.has_body:
+            return
+        snap = self.snapshot
+        if snap is None or e.frame_index > snap[0].frame_index:
+            self.snapshot = (e, snap[0] if snap is not None else None)
+        elif e.frame_index == snap[0].frame_index:
+            self.snapshot = (e, snap[1])
+
+    def _lag_s(self, f: FrameObservation, t_arrival: float) -> float:
+        lag = (time.time_ns() - int(f.stamp_ns)) / 1e9
+        if abs(lag) < WALL_CLOCK_STAMP_S:
+            return lag
+        return time.monotonic() - t_arrival
 
     # ---------------------------------------------------------------- worker thread
     def _work(self):
-        held: list = []  # frames waiting for their unbiased odometry delta
+        held = self.held  # frames waiting for their unbiased odometry delta
         while True:
             try:
                 kind, item = self.work.get(timeout=0.05)
             except queue.Empty:
                 kind, item = "tick", None
             if kind == "stop":
-                self._guarded(lambda: [self.estimator.add_frame(f) for f, _ in held])
+                self._guarded(lambda: [self._add(f) for f, _ in held])
                 return
             self.busy = True
             try:
                 if kind == "frame":
-                    held.append((item, time.monotonic()))
+                    held.append(item)
                 elif kind == "delta":
                     self.seen_deltas.add(int(item.frame_b))
                     self._guarded(lambda: self.estimator.add_delta(item))
                 elif kind == "finish":
-                    self._guarded(lambda: [self.estimator.add_frame(f) for f, _ in held])
+                    self._guarded(lambda: [self._add(f) for f, _ in held])
                     held.clear()
                     self._guarded(self.estimator.finish)
+                    self.last_added = None
                 # Release frames in order once their delta is in (or waiting longer makes no sense), so a
                 # window never starts before its odometry and results do not depend on message timing.
                 while held:
@@ -189,17 +324,46 @@ class EstimatorNode(Node):
                     held.pop(0)
                     self.first_frame_seen = True
                     self.seen_deltas.discard(int(f.frame_index) - 1)
-                    self._guarded(lambda: self.estimator.add_frame(f))
+                    lag = self._lag_s(f, t_in)
+                    self.diag.set("lag_s", round(lag, 3))
+                    if self.max_lag_s > 0 and lag > self.max_lag_s:
+                        self.diag.degrade("dropped_behind", f"frame {f.frame_index} was {lag:.2f} s old when the "
+                                          f"optimisation reached it (max_lag_s {self.max_lag_s:g}): only its "
+                                          "provisional estimate stands")
+                        self.pending -= 1
+                        continue
+                    self._guarded(lambda: self._add(f))
                     self.pending -= 1
             finally:
                 self.busy = bool(held)
+
+    def _add(self, f: FrameObservation):
+        """Add a frame to the window chain; with ``max_gap_frames`` >= 0 fill short gaps, restart at long ones."""
+        last = self.last_added
+        if self.max_gap_frames >= 0 and last is not None and f.frame_index > last + 1:
+            gap = int(f.frame_index - last - 1)
+            if gap <= self.max_gap_frames:
+                step = (f.stamp_ns - self.last_stamp) / (gap + 1)
+                for i in range(1, gap + 1):
+                    self.estimator.add_frame(FrameObservation.empty(last + i, int(self.last_stamp + i * step),
+                                                                    f.image_size))
+                self.diag.count("gap_frames_filled", gap)
+            else:
+                self.diag.degrade("chain_restart", f"{gap} frames missing before frame {f.frame_index} (more than "
+                                  f"max_gap_frames {self.max_gap_frames}): the window chain ends and restarts")
+                self.last_added = None
+                self.estimator.finish()
+        self.estimator.add_frame(f)
+        self.last_added, self.last_stamp = int(f.frame_index), int(f.stamp_ns)
 
     def _guarded(self, fn):
         try:
             fn()
         except Exception as exc:  # a bad window must not take the node down: log, count, go on
             self.errors += 1
+            self.diag.degrade("estimation_error", f"{type(exc).__name__}: {exc}")
             self.get_logger().error(f"estimation failed ({type(exc).__name__}: {exc}); restarting the window chain")
+            self.last_added = None
             self.estimator.finish_without_estimate()
 
     def _request_biased(self, req: BiasRequest):
@@ -207,7 +371,10 @@ class EstimatorNode(Node):
             if not self.told_cvae_only:
                 self.get_logger().warning("no odometry node subscribed to the bias target: running cVAE-only")
                 self.told_cvae_only = True
+            self._odometry_state(False, "no odometry subscribed: running cVAE-only")
             return None
+        if self.told_cvae_only:
+            self.get_logger().info("an odometry node subscribed to the bias target again")
         self.told_cvae_only = False
         key = (int(req.window_id), int(req.iteration))
         self.pub_bias.publish(bias_target_msg(req))
@@ -218,9 +385,21 @@ class EstimatorNode(Node):
                 if left <= 0:
                     self.get_logger().warning(f"window {key[0]} iteration {key[1]}: odometry did not answer within "
                                               f"{self.config.odometry_timeout_s:g} s; going on cVAE-only")
+                    self._odometry_state(False, "odometry does not answer: running cVAE-only")
                     return None
                 self.answer_cv.wait(left)
+            self._odometry_state(True, "")
             return self.answers.pop(key)
+
+    def _odometry_state(self, answers: bool, why: str):
+        """Track whether biased refinement works; say so once per change (log and /diagnostics)."""
+        if answers and not self.odometry_answers:
+            self.get_logger().info("odometry answers again: biased refinement (5.5.2) resumed")
+        elif not answers and self.odometry_answers:
+            self.diag.degrade("odometry_lost", why)
+        self.odometry_answers = answers
+        self.diag.set_condition("odometry", None if answers else why)
+        self.diag.set("odometry", "biased" if answers else "cvae-only")
 
     def _emit(self, e: FrameEstimate):
         m = global_estimate_msg(e, mode=self.mode, variant=self.config.variant, detector=self.detector)
@@ -228,9 +407,24 @@ class EstimatorNode(Node):
         if self.pub_markers is not None:
             self.pub_markers.publish(markers_msg(e, m.header.stamp))
         self.published += 1
+        self.diag.tick("estimates_out")
+        if self.provisional:
+            self._remember(e)
+
+    def _emit_first_pass(self, e: FrameEstimate):
+        self.pub_global.publish(global_estimate_msg(e, mode=self.mode, variant=self.config.variant,
+                                                    detector=self.detector))
+        self.diag.tick("first_pass_out")
+        if self.provisional:
+            self._remember(e)
 
     def _on_window(self, r: WindowReport):
         self.windows += 1
+        self.diag.tick("windows_done")
+        self.diag.set("window_seconds", round(r.seconds, 3))
+        self.diag.set("window_iterations", r.iterations)
+        self.diag.set("window_refinements", r.refinements)
+        self.diag.set("window_frames", r.frames)
         self.get_logger().info(f"window {r.window_id}: {r.frames} frames, {r.iterations} iterations in {r.seconds:.1f} s, "
                                f"refinements {r.refinements} (odometry {r.odometry}), converged {r.converged}")
 

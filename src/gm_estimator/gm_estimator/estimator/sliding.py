@@ -97,8 +97,12 @@ RequestFn = Callable[[BiasRequest], Optional[Sequence[OdometryDelta]]]
 class SlidingWindowEstimator:
     def __init__(self, model: MotionCVAE, config: EstimatorConfig, request_biased: Optional[RequestFn] = None,
                  emit: Optional[Callable[[FrameEstimate], None]] = None,
-                 on_window: Optional[Callable[[WindowReport], None]] = None):
+                 on_window: Optional[Callable[[WindowReport], None]] = None,
+                 emit_first_pass: Optional[Callable[[FrameEstimate], None]] = None):
         self.config = config
+        # Anytime output (live mode): called after a window's first optimisation pass, before the odometry
+        # refinement, with a non-final estimate of each of its frames that is not final yet.
+        self.emit_first_pass = emit_first_pass
         self.optimizer = WindowOptimizer(model, config)
         self.schedule = BiasSchedule(config.schedule, config.bias_k)
         self.request_biased = request_biased
@@ -182,6 +186,11 @@ class SlidingWindowEstimator:
         prev, offset = (self.prev, start - self.prev_start) if self.prev is not None else (None, 0)
         state = self.optimizer.initialise(obs, odo, prev, offset)
         result = self.optimizer.optimise(state, cfg.iterations, odo, 0.0)
+        if self.emit_first_pass is not None:
+            for idx in range(max(self.pending_from, start), start + length):
+                e = self._frame_estimate(self.frames[idx], self._sample(result, idx - start), 0, False)
+                e.final = False
+                self.emit_first_pass(e)
         iteration, converged, status = 0, False, "off"
         agreement = None
         if cfg.use_odometry:

@@ -127,6 +127,18 @@ class WindowState:
     seconds: float = 0.0
 
 
+def _odometry_directed_path(C: torch.Tensor, R_wc: torch.Tensor, odometry: WindowOdometry) -> torch.Tensor:
+    """Camera centres (T, 3) whose steps take their direction from odometry where it knows the
+    translation (accurate, but without scale) and their length from the stance-foot path ``C``
+    (metric, from the body). Steps of other pairs keep the stance-foot path's step."""
+    step = C[1:] - C[:-1]
+    speed = step.norm(dim=-1, keepdim=True)
+    # t_ba = R_wb^T (C_a - C_b)  =>  C_b - C_a = -R_wb t_ba (times the unknown scale)
+    odo_dir = -(R_wc[1:] @ odometry.translation[..., None])[..., 0]
+    step = torch.where(odometry.trans_known[:, None], odo_dir * speed, step)
+    return torch.cat([C[:1], C[:1] + torch.cumsum(step, 0)])
+
+
 class WindowOptimizer:
     """Initialises and optimises windows with one cVAE and one configuration."""
 
@@ -172,6 +184,8 @@ class WindowOptimizer:
                 R_wc[t] = R_wc[t - 1] @ odometry.rotation[t - 1].T if use else R_wc[t - 1]
             pc = init.smooth_over_time(obs.local3d + tau[:, None], init.LANDMARK_SMOOTH_FRAMES)
             C = torch.as_tensor(init.stance_foot_camera_path(pc, R_wc.double().numpy(), obs.detected), dtype=torch.float32)
+            if cfg.use_odometry and odometry is not None and T > 1:
+                C = _odometry_directed_path(C, R_wc, odometry)
             if n_keep:
                 C = C - C[n_keep - 1] + prev.centre[prev_offset + n_keep - 1]
                 C[:n_keep] = prev.centre[prev_offset:prev_offset + n_keep]

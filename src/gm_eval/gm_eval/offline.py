@@ -1,0 +1,189 @@
+"""`gm-estimate`: the whole estimator loop on a bag without ROS (same cores as the nodes).
+
+    gm-estimate --bag IN --detections RUN --out OUT [--variant complete] [--set PARAM=VALUE ...]
+
+Reads the images of IN (/camera/image/compressed) and the detections recorded in RUN (a gm-run output
+with /detections/keypoints2d and /detections/pose3d; the detectors themselves stay nodes), runs
+``VisualOdometry`` (unbiased pass per frame, biased re-runs on request, the estimator's focal adopted
+as the odometry node does) and ``SlidingWindowEstimator`` in one process, and writes the estimates as
+/estimator/global (gm_msgs/GlobalEstimate) plus /odometry/delta into OUT, so gm-score and gm-report
+read it like a gm-run output. Deterministic for given inputs (no message timing involved), which is
+what tuning and regression checks need; gm-run remains the product path.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from gm_detect.bag import BagError, BagReader, BagWriter, ns_from_stamp
+from gm_estimator.estimator.config import EstimatorConfig, VARIANTS
+from gm_estimator.estimator.observations import FrameObservation, OdometryDelta
+from gm_estimator.estimator.sliding import BiasRequest, SlidingWindowEstimator
+from gm_estimator.geometry import make_pose
+
+IMAGE_TOPIC = "/camera/image/compressed"
+KEYPOINTS_TOPIC = "/detections/keypoints2d"
+POSE_TOPIC = "/detections/pose3d"
+
+
+class OfflineError(RuntimeError):
+    pass
+
+
+def load_detections(run: str) -> tuple[list[FrameObservation], str]:
+    """FrameObservations (sorted by frame index) from a run bag, and the detector name."""
+    from gm_estimator.estimator.ros_messages import frame_from_msgs
+
+    kp, pose = {}, {}
+    with BagReader(run) as r:
+        r.require([KEYPOINTS_TOPIC, POSE_TOPIC])
+        for topic, _, m in r.messages([KEYPOINTS_TOPIC, POSE_TOPIC]):
+            (kp if topic == KEYPOINTS_TOPIC else pose).setdefault(int(m.frame_index), m)
+    detector = next(iter(kp.values())).detector if kp else ""
+    return [frame_from_msgs(kp[i], pose.get(i)) for i in sorted(kp)], detector
+
+
+def _core_delta(d) -> OdometryDelta:
+    return OdometryDelta(int(d.frame_index_a), int(d.frame_index_b), np.asarray(d.R), np.asarray(d.t), bool(d.valid),
+                         bool(d.translation_known), int(d.model))
+
+
+class OfflineOdometry:
+    """VisualOdometry driven like the odometry node: unbiased per frame, biased re-runs on request."""
+
+    def __init__(self, adopt_focal: bool = True):
+        from gm_odometry.odometry import VisualOdometry
+
+        self.vo = VisualOdometry()
+        self.adopt_focal = adopt_focal
+        self.unbiased = []
+
+    def process(self, frame_index: int, stamp_ns: int, image_gray: np.ndarray):
+        d = self.vo.process(frame_index, stamp_ns, image_gray)
+        if d is not None:
+            self.unbiased.append(d)
+        return d
+
+    def request(self, req: BiasRequest):
+        if self.adopt_focal and req.focal_px > 0:
+            self.vo.set_focal(req.focal_px)
+        poses = np.stack([make_pose(R, c) for R, c in zip(req.R_wc, req.centre)])
+        out = self.vo.rerun_biased(req.frame_indices.tolist(), poses, req.bias_weight, req.focal_px, req.window_id,
+                                   req.iteration)
+        self.vo.release_before(int(req.frame_indices[0]))
+        return [_core_delta(d) for d in out]
+
+
+def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | None = None, progress: bool = True):
+    """Run odometry + estimator over a bag. Returns (FrameEstimates, WindowReports, unbiased odometry Deltas,
+    detector name)."""
+    import torch
+    from gm_estimator.cvae.rollout import load_pretrained
+    from gm_odometry.image_decode import decode_compressed
+
+    torch.set_num_threads(1)
+    frames, detector = load_detections(run)
+    by_index = {f.frame_index: f for f in frames}
+    odo = OfflineOdometry() if config.use_odometry else None
+    out = []
+    est = SlidingWindowEstimator(load_pretrained(weights), config, odo.request if odo else None, out.append)
+    with BagReader(bag) as r:
+        r.require([IMAGE_TOPIC])
+        n = r.topics()[IMAGE_TOPIC].count
+        it = r.messages([IMAGE_TOPIC])
+        if progress:
+            from tqdm import tqdm
+            it = tqdm(it, total=n, desc="gm-estimate", unit="frame")
+        for k, (_, _, msg) in enumerate(it):
+            if odo is not None:
+                d = odo.process(k, ns_from_stamp(msg.header.stamp), decode_compressed(msg))
+                if d is not None:
+                    est.add_delta(_core_delta(d))
+            if k in by_index:
+                est.add_frame(by_index[k])
+    est.finish()
+    return out, est.reports, (odo.unbiased if odo else []), detector
+
+
+def write_estimates(path: str, estimates, deltas, variant: str, detector: str) -> None:
+    """rclpy messages (the node's own converters) serialised to CDR, as the recorder stores them."""
+    from rclpy.serialization import serialize_message
+
+    from gm_estimator.estimator.ros_messages import global_estimate_msg
+    from gm_odometry.node import delta_to_msg
+
+    with BagWriter(path) as w:
+        w.add_topic("/estimator/global", "gm_msgs/msg/GlobalEstimate")
+        for e in estimates:
+            m = global_estimate_msg(e, mode="cvae", variant=variant, detector=detector)
+            w.write_raw("/estimator/global", "gm_msgs/msg/GlobalEstimate", serialize_message(m), int(e.stamp_ns))
+        if deltas:
+            w.add_topic("/odometry/delta", "gm_msgs/msg/CameraDelta")
+            for d in deltas:
+                w.write_raw("/odometry/delta", "gm_msgs/msg/CameraDelta", serialize_message(delta_to_msg(d, "camera")),
+                            int(d.stamp_b))
+
+
+def _config(variant: str, sets) -> EstimatorConfig:
+    names = {f.name for f in fields(EstimatorConfig)}
+    kw = {}
+    for item in sets or ():
+        if "=" not in item:
+            raise OfflineError(f"--set {item!r}: expected PARAM=VALUE")
+        k, v = item.split("=", 1)
+        if k not in names:
+            raise OfflineError(f"--set {k}: not an estimator parameter (one of {', '.join(sorted(names))})")
+        kw[k] = yaml.safe_load(v)
+    try:
+        return EstimatorConfig.for_variant(variant, **kw)
+    except (TypeError, ValueError) as exc:
+        raise OfflineError(str(exc)) from exc
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="gm-estimate", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--bag", required=True, help="input bag with /camera/image/compressed")
+    ap.add_argument("--detections", required=True, help="gm-run output bag with the detections of that input")
+    ap.add_argument("--out", required=True, help="output bag (must not exist)")
+    ap.add_argument("--variant", default="complete", choices=tuple(VARIANTS))
+    ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE", help="estimator parameter")
+    ap.add_argument("--weights", help="cVAE weights (default: shipped)")
+    ap.add_argument("--json", help="write a summary (and scores, with ground truth) here")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        if Path(args.out).exists():
+            raise OfflineError(f"{args.out}: exists already")
+        cfg = _config(args.variant, args.set)
+        t0 = time.perf_counter()
+        est, reports, deltas, detector = estimate_bag(args.bag, args.detections, cfg, args.weights,
+                                                      not args.no_progress)
+        wall = time.perf_counter() - t0
+        write_estimates(args.out, est, deltas, args.variant, detector)
+        summary = {"bag": args.bag, "variant": args.variant, "frames": len(est), "windows": len(reports),
+                   "wall_s": round(wall, 2), "optimiser_s": round(sum(r.seconds for r in reports), 2)}
+        with BagReader(args.bag) as r:
+            has_gt = "/gt/body" in r.topics()
+        if has_gt:
+            from gm_eval.score import load_estimate, load_ground_truth, score_run
+            res = score_run(load_ground_truth(args.bag), load_estimate(args.out))
+            summary["scores"] = {k: float(v) for k, v in res.metric_values().items()}
+    except (OfflineError, BagError, FileNotFoundError) as exc:
+        print(f"gm-estimate: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
