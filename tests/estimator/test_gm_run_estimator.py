@@ -55,8 +55,10 @@ def test_gm_run_complete_estimates_and_scores_every_frame(tiny_bag, complete_run
 
 
 def test_gm_run_refuses_fixed_ground_with_z_traversal_weights(tiny_bag, tmp_path):
+    from gm_estimator.cvae.rollout import DEFAULT_WEIGHTS
     r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(tiny_bag), "--out", str(tmp_path / "o"),
-                        "--variant", "fixed_ground"], capture_output=True, text=True, timeout=120)
+                        "--variant", "fixed_ground", "--set", f"weights={DEFAULT_WEIGHTS}"],
+                       capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "fixed-ground" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 

@@ -46,6 +46,8 @@ def test_yaw_scale_shift_is_aligned_away(scene):
     assert r.subject_mean_position_error_mm < 1e-6  # limited Procrustes: yaw + scale + translation
     assert r.camera_path_position_error_mm < 1e-6
     assert r.subject.scale == pytest.approx(1 / 0.6)
+    # the pose is compared in the subject-aligned world frame: an arbitrary world yaw costs nothing
+    assert r.root_relative_mpjpe_mm < 1e-6
 
 
 def test_tilted_estimate_keeps_subject_error(scene):

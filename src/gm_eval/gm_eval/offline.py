@@ -93,7 +93,7 @@ def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | Non
     by_index = {f.frame_index: f for f in frames}
     odo = OfflineOdometry() if config.use_odometry else None
     out = []
-    est = SlidingWindowEstimator(load_pretrained(weights), config, odo.request if odo else None, out.append)
+    est = SlidingWindowEstimator(load_pretrained(weights, config.fixed_ground), config, odo.request if odo else None, out.append)
     with BagReader(bag) as r:
         r.require([IMAGE_TOPIC])
         n = r.topics()[IMAGE_TOPIC].count

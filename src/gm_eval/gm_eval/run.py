@@ -115,12 +115,12 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
             from gm_estimator.cvae.rollout import load_pretrained
 
             try:
-                trained = load_pretrained(params.get("weights") or None).config.fixed_ground
+                trained = load_pretrained(params.get("weights") or None, fixed_ground=True).config.fixed_ground
             except FileNotFoundError as exc:
-                raise RunError(str(exc)) from exc
+                raise RunError(f"variant {variant!r}: {exc}") from exc
             if not trained:
                 raise RunError(f"variant {variant!r} needs cVAE weights trained with `gm-train-cvae --fixed-ground`; "
-                               "the shipped weights use z-traversal (pass --set weights=FILE)")
+                               f"{params.get('weights')} uses z-traversal")
         nodes.append(NodeSpec("gm_estimator", "gm_estimator.estimator.node", params))
         ahead = cfg.window_frames + cfg.stride_frames + PACE_MARGIN
         if ahead > ODOMETRY_QUEUE_DEPTH:

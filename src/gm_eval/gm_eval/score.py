@@ -260,7 +260,14 @@ def score_run(gt: GroundTruth, est: Estimate) -> ScoreResult:
         notes.append(CAMERA_ONLY_NOTE)
     elif k:
         subject = _attempt(metrics.subject_position_error, notes, "subject position error", est.root[ie], gt_root)
-        mpjpe = _attempt(metrics.root_relative_mpjpe, notes, "MPJPE", est.joints[ie], gt.joints[ig])
+        # Root-relative joints are compared in the world frame the subject alignment found: an
+        # estimate's world yaw is arbitrary (its first camera fixes it), and comparing joints across
+        # unrelated yaws would measure that choice, not the pose. The MPJPE itself then fits one scale
+        # and no rotation, as 5.6.1 says.
+        joints = est.joints[ie]
+        if subject is not None:
+            joints = joints @ subject.rotation.T
+        mpjpe = _attempt(metrics.root_relative_mpjpe, notes, "MPJPE", joints, gt.joints[ig])
         est_fov, gt_fov = est.vfov_deg[ie], gt.vfov_deg[ig]
         fov_used = int((np.isfinite(est_fov) & np.isfinite(gt_fov)).sum())
         fov = _attempt(metrics.fov_error, notes, "FoV error", est_fov, gt_fov)

@@ -20,6 +20,7 @@ from .model import MotionCVAE, gaussian_nll
 
 WEIGHTS_DIR = Path(__file__).with_name("weights")
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "cvae.pt"
+FIXED_GROUND_WEIGHTS = WEIGHTS_DIR / "cvae_fixed_ground.pt"
 
 
 @dataclass
@@ -195,11 +196,18 @@ def encode_tracking(model: MotionCVAE, x0_features: torch.Tensor, initial: ego.I
     return torch.stack(zs, 1)
 
 
-def load_pretrained(path: Optional[str | Path] = None) -> MotionCVAE:
-    """The shipped weights (``cvae/weights/cvae.pt``) on CPU in eval mode, float32. Deterministic."""
-    p = Path(path) if path is not None else DEFAULT_WEIGHTS
+def load_pretrained(path: Optional[str | Path] = None, fixed_ground: bool = False) -> MotionCVAE:
+    """The shipped weights on CPU in eval mode, float32. Deterministic.
+
+    Default file: ``cvae/weights/cvae.pt`` (z-traversal), or ``cvae_fixed_ground.pt`` with
+    ``fixed_ground`` (the HuMoR-ground ablation of thesis table 5.1)."""
+    if path is not None:
+        p = Path(path)
+    else:
+        p = FIXED_GROUND_WEIGHTS if fixed_ground else DEFAULT_WEIGHTS
     if not p.exists():
-        raise FileNotFoundError(f"{p} missing: train with `gm-train-cvae --data <corpus> --out <dir>`")
+        flag = " --fixed-ground" if fixed_ground else ""
+        raise FileNotFoundError(f"{p} missing: train with `gm-train-cvae --data <corpus> --out <dir>{flag}`")
     return MotionCVAE.load(p, map_location="cpu").float().eval()
 
 

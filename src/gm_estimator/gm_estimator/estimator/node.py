@@ -51,7 +51,8 @@ from ..ros_runtime import declare, run_main
 from .config import DESCRIPTIONS, SCHEDULES, VARIANTS, EstimatorConfig
 from .observations import FrameObservation
 from .pairing import FramePairer
-from .ros_messages import bias_target_msg, delta_from_msg, frame_from_msgs, global_estimate_msg, markers_msg
+from .ros_messages import (bias_target_msg, delta_from_msg, frame_from_msgs, global_estimate_msg, markers_msg,
+                           stamp_ns)
 from .sliding import BiasRequest, FrameEstimate, SlidingWindowEstimator, WindowReport
 
 MODES = ("cvae",)
@@ -88,7 +89,8 @@ class EstimatorNode(Node):
                                  choices=SCHEDULES if f.name == "schedule" else None)
         self.config = base.with_(**kw)
         EstimatorConfig.__post_init__(self.config)
-        weights = declare(self, "weights", "", "cVAE weights file ('' = the shipped cvae/weights/cvae.pt)")
+        weights = declare(self, "weights", "", "cVAE weights file ('' = the shipped cvae/weights/cvae.pt, or "
+                          "cvae_fixed_ground.pt for the fixed_ground variant)")
         threads = declare(self, "torch_threads", 1, "CPU threads for the optimisation", low=1, high=64)
         self.flush_idle_s = declare(self, "flush_idle_s", 2.0, "optimise and publish pending frames when no "
                                     "frame arrived for this long, s (end of a stream)", low=0.1, high=3600.0)
@@ -114,7 +116,10 @@ class EstimatorNode(Node):
             ("bias_topic", "/estimator/bias_target", "gm_msgs/BiasTarget output"),
             ("markers_topic", "/estimator/markers", "visualization_msgs/MarkerArray output ('' disables)"))}
         torch.set_num_threads(int(threads))
-        model = load_pretrained(weights or None)
+        model = load_pretrained(weights or None, fixed_ground=self.config.fixed_ground)
+        # torch imports its compiler stack (~2 s) when the first optimiser is built: do it now, not in the
+        # first window (a live stream would fall behind by that much at its start).
+        torch.optim.Adam([torch.zeros(1, requires_grad=True)])
         self.diag = Diagnostics.declare(self, "gm_estimator", log_period_s=STATUS_PERIOD_S, status_keys=(
             "frames_in_hz", "estimates_out_hz", "provisional_out_hz", "frames_in", "estimates_out", "windows",
             "queue_depth", "window_seconds", "window_iterations", "odometry", "lag_s", "errors"))
@@ -181,9 +186,12 @@ class EstimatorNode(Node):
         for p in paired:
             try:
                 f = self._frame(p)
-            except (ValueError, TypeError) as exc:  # e.g. u and v of different lengths: skip, never die
-                self.diag.degrade("malformed_detection", f"frame {p.frame_index}: {exc}")
-                continue
+            except (ValueError, TypeError) as exc:  # e.g. u and v of different lengths: never die
+                self.diag.degrade("malformed_detection", f"frame {p.frame_index}: {exc}; used as a frame "
+                                  "without a person")
+                kp = p.keypoints
+                f = FrameObservation.empty(p.frame_index, stamp_ns(kp.header.stamp),
+                                           (int(kp.image_width), int(kp.image_height)))
             self.diag.tick("frames_in")
             if self.provisional:
                 self._publish_provisional(f)
@@ -193,9 +201,16 @@ class EstimatorNode(Node):
 
     def _frame(self, p) -> FrameObservation:
         kp = p.keypoints
-        if kp.person_detected and not (len(kp.u) == len(kp.v) == len(kp.confidence) == NUM_BLAZEPOSE):
+        if kp.person_detected and len(kp.u) and not (len(kp.u) == len(kp.v) == len(kp.confidence) == NUM_BLAZEPOSE):
             self.diag.degrade("malformed_detection", f"frame {p.frame_index}: {len(kp.u)}/{len(kp.v)}/"
-                              f"{len(kp.confidence)} u/v/confidence values, expected {NUM_BLAZEPOSE}: no person")
+                              f"{len(kp.confidence)} u/v/confidence values, expected {NUM_BLAZEPOSE}: used as a "
+                              "frame without a person")
+            self.diag.count("frames_without_person")
+            return FrameObservation.empty(p.frame_index, stamp_ns(kp.header.stamp),
+                                          (int(kp.image_width), int(kp.image_height)))
+        if kp.person_detected and not len(kp.u):
+            self.diag.degrade("empty_detection", f"frame {p.frame_index}: person_detected with no landmarks: used "
+                              "as a frame without a person")
         f = frame_from_msgs(kp, p.pose)
         if f.repaired_values:
             self.diag.degrade("non_finite_values", f"frame {f.frame_index}: {f.repaired_values} landmarks with "
