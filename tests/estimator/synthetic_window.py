@@ -17,7 +17,7 @@ IMAGE_SIZE = (540, 960)
 VFOV_DEG = 65.0  # the estimator starts from its default 80 deg
 
 
-def walk_scene(frames: int = 40, seed: int = 0, camera_distance: float = 3.5):
+def walk_scene(frames: int = 40, seed: int = 0, camera_distance: float = 3.5, static_camera: bool = False):
     """Returns (frames: list[FrameObservation], deltas: list[OdometryDelta], truth: dict)."""
     clip = procedural.walk(duration=frames / 30.0 + 0.5, speed=1.2)
     sk = SkeletonModel()
@@ -31,6 +31,8 @@ def walk_scene(frames: int = 40, seed: int = 0, camera_distance: float = 3.5):
     direction /= np.linalg.norm(direction)
     side = np.array([-direction[1], direction[0]])
     centres = np.concatenate([root[:, :2] + camera_distance * side, np.full((frames, 1), 1.5)], 1)
+    if static_camera:  # a tripod beside the middle of the walk
+        centres[:] = centres[frames // 2]
     R_wc = np.zeros((frames, 3, 3))
     for t in range(frames):
         z = np.array([*(-side), 0.0]) + np.array([0, 0, -0.15])

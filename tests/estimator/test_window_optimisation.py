@@ -142,3 +142,20 @@ def test_a_window_without_any_person_is_emitted_without_a_body_and_restarts(mode
     assert [o.frame_index for o in out] == list(range(12))
     assert not any(o.has_body for o in out) and reports == []
     assert out[0].restart
+
+
+def test_static_known_camera_keeps_the_given_extrinsic_and_focal(model):
+    """HuMoR's setting (issue 8 item 7): camera fixed from CameraInfo and a given extrinsic."""
+    from gm_estimator.geometry import matrix_to_quat
+    frames, deltas, truth = walk_scene(30, seed=8, static_camera=True)
+    R, c = truth["R_wc"][0], truth["centres"][0]
+    pose = tuple(float(v) for v in list(c) + list(matrix_to_quat(R)))
+    cfg = EstimatorConfig.for_variant("cvae_spe", window_frames=30, stride_frames=29, fixed_camera=True,
+                                      camera_pose=pose, focal_px=truth["focal_px"])
+    opt = WindowOptimizer(model, cfg)
+    r = opt.optimise(opt.initialise(WindowObservations.stack(frames)), 30)
+    assert np.allclose(r.centre.numpy(), c, atol=1e-5) and np.allclose(r.R_wc.numpy(), R, atol=1e-5)
+    assert r.focal_px == pytest.approx(truth["focal_px"], rel=1e-5)
+    # with the camera known the world frame is the true one: no alignment needed for the root
+    err = np.linalg.norm(r.root_trans.numpy() - truth["root"], axis=-1).mean()
+    assert err < 0.12, err

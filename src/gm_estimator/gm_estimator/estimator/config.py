@@ -44,6 +44,7 @@ class EstimatorConfig:
     w_guess: float = 10.0
     guess_iterations: int = 30
     robust_scale: float = 0.05
+    kinematic_contacts: bool = True
     # iterative refinement with odometry (5.5.2)
     schedule: str = "linear"
     bias_k: float = 20.0
@@ -53,6 +54,10 @@ class EstimatorConfig:
     converge_rotation_deg: float = 0.5
     converge_translation_deg: float = 10.0
     odometry_timeout_s: float = 5.0
+    # static known camera (HuMoR's setting, chapter 3 comparisons) and known intrinsics
+    fixed_camera: bool = False
+    camera_pose: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    focal_px: float = 0.0
     # variant switches
     variant: str = "complete"
     fixed_ground: bool = False
@@ -66,6 +71,10 @@ class EstimatorConfig:
             raise ValueError(f"stride_frames must be in [1, window_frames - 1], got {self.stride_frames}")
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule {self.schedule!r}: one of {', '.join(SCHEDULES)}")
+        if self.fixed_camera and len(tuple(self.camera_pose)) != 7:
+            raise ValueError("camera_pose needs 7 numbers (x, y, z, qx, qy, qz, qw)")
+        if self.focal_px < 0:
+            raise ValueError(f"focal_px must be >= 0 (0 = estimate), got {self.focal_px}")
         if not 1.0 <= self.initial_vfov_deg <= 170.0:
             raise ValueError(f"initial_vfov_deg {self.initial_vfov_deg} outside [1, 170]")
 
@@ -100,6 +109,7 @@ DESCRIPTIONS: dict[str, str] = {
     "w_overlap": "weight of continuity with the previous window on overlapping frames, per m^2",
     "w_guess": "weight of the initial guess (IK fit) the first guess_iterations fit, per m^2",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
+    "kinematic_contacts": "contacts for the skating term and L_S also from the estimate's slow feet, not only the cVAE head",
     "robust_scale": "Geman-McClure scale of the reprojection residual, fraction of image height",
     "schedule": "bias schedule b_i: zero, constant (k) or linear (i * k) (5.5.2, table 5.2)",
     "bias_k": "k of the bias schedule (thesis default 20)",
@@ -109,6 +119,9 @@ DESCRIPTIONS: dict[str, str] = {
     "converge_rotation_deg": "paths agree when the mean rotation difference per pair is below this, deg",
     "converge_translation_deg": "... and the mean translation direction difference is below this, deg",
     "odometry_timeout_s": "how long to wait for odometry's biased re-run before going on without it, s",
+    "fixed_camera": "static camera with the extrinsic camera_pose (HuMoR's setting): camera not optimised",
+    "camera_pose": "with fixed_camera: T_world_camera as x, y, z, qx, qy, qz, qw (world z up, metres)",
+    "focal_px": "known focal length in px (from CameraInfo); 0 = estimate it (eq. 5.14)",
     "variant": "ablation variant (thesis table 5.1): " + ", ".join(VARIANTS),
     "fixed_ground": "HuMoR ground (no z-traversal); needs cVAE weights trained with --fixed-ground",
     "use_step_planes": "add L_S (step plane estimation, 5.4.2)",

@@ -10,12 +10,14 @@ from typing import Optional
 import numpy as np
 import torch
 
-from ..body.contacts import same_plane_streaks, step_plane_loss
+from ..body.contacts import C_FC, same_plane_streaks, step_plane_loss
 from ..body.topology import BLAZEPOSE_INDEX, FOOT_JOINTS, JOINT_INDEX
 from .camera import MIN_DEPTH_M, project, relative_motion, to_camera
 
 L_HIP, R_HIP = BLAZEPOSE_INDEX["left_hip"], BLAZEPOSE_INDEX["right_hip"]
 NECK = JOINT_INDEX["neck"]
+CONTACT_SOFTNESS = 0.05
+"""m/s: width of the soft step from contact to swing around c_fc in ``contact_weights``."""
 
 
 def reprojection_loss(landmarks_w: torch.Tensor, R_wc: torch.Tensor, centre: torch.Tensor, focal_px: torch.Tensor,
@@ -64,6 +66,22 @@ def prior_loss(prior_nll: torch.Tensor, latent_size: int) -> torch.Tensor:
     return prior_nll.mean() / float(latent_size)
 
 
+def contact_weights(joints: torch.Tensor, contact_prob: torch.Tensor, fps: float, kinematic: bool,
+                    threshold: float = C_FC, softness: float = CONTACT_SOFTNESS) -> torch.Tensor:
+    """Per-frame foot contact weights (T, 2) in [0, 1], constants for the losses.
+
+    The cVAE's contact head (HuMoR) alone; with ``kinematic`` also the estimate's own slow feet
+    (a soft step at the 5.4.2 threshold c_fc on the foot speed), whichever is larger: on noisy
+    detections the decoded feet are rarely clean enough for the head to fire, and then neither the
+    skating term nor the step planes would engage."""
+    w = contact_prob.detach()
+    if kinematic:
+        feet = joints.detach()[:, list(FOOT_JOINTS)]
+        speed = torch.cat([torch.zeros_like(feet[:1, :, 0]), (feet[1:] - feet[:-1]).norm(dim=-1) * fps])
+        w = torch.maximum(w, torch.sigmoid((threshold - speed) / softness))
+    return w
+
+
 def contact_skate_loss(joints: torch.Tensor, contact_prob: torch.Tensor) -> torch.Tensor:
     """Feet the cVAE predicts in contact do not move (HuMoR's contact velocity term):
     mean over frames of p_contact * |foot displacement|^2, (m/frame)^2. joints (T, 24, 3), prob (T, 2)."""
@@ -73,8 +91,9 @@ def contact_skate_loss(joints: torch.Tensor, contact_prob: torch.Tensor) -> torc
 
 
 def step_plane_term(joints: torch.Tensor, contact_prob: torch.Tensor, step_plane_prob: torch.Tensor) -> torch.Tensor:
-    """L_S (eq. 5.13) with the streaks from the cVAE's own contact and step-plane predictions
-    (constants in each evaluation, as labels). Mean |height deviation| per contact, m."""
+    """L_S (eq. 5.13) with the streaks from contact weights (``contact_weights``) and the cVAE's
+    step-plane predictions S (constants in each evaluation, as labels). Mean |height deviation| per
+    contact, m."""
     c = contact_prob.detach().numpy() > 0.5
     onset = np.zeros_like(c)
     onset[0] = c[0]

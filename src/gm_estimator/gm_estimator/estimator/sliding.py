@@ -118,6 +118,11 @@ class SlidingWindowEstimator:
         self.restart = True
         self.reports: list[WindowReport] = []
 
+    def set_config(self, config: EstimatorConfig) -> None:
+        """Adopt a changed configuration (e.g. a focal length that became known) for the next windows."""
+        self.config = config
+        self.optimizer.config = config
+
     # ------------------------------------------------------------------ input
     def add_frame(self, frame: FrameObservation) -> None:
         """Append a frame (frame indices must increase; callers drop late or repeated ones)."""

@@ -127,6 +127,16 @@ class WindowState:
     seconds: float = 0.0
 
 
+def _fixed_camera_pose(pose) -> tuple[torch.Tensor, torch.Tensor]:
+    """(x, y, z, qx, qy, qz, qw) T_world_camera -> R_wc (3, 3), centre (3,)."""
+    from ..geometry import quat_to_matrix
+
+    p = [float(v) for v in pose]
+    if len(p) != 7:
+        raise ValueError(f"camera_pose needs 7 numbers (x, y, z, qx, qy, qz, qw), got {len(p)}")
+    return (torch.as_tensor(quat_to_matrix(p[3:]), dtype=torch.float32), torch.tensor(p[:3], dtype=torch.float32))
+
+
 def _odometry_directed_path(C: torch.Tensor, R_wc: torch.Tensor, odometry: WindowOdometry) -> torch.Tensor:
     """Camera centres (T, 3) whose steps take their direction from odometry where it knows the
     translation (accurate, but without scale) and their length from the stance-foot path ``C``
@@ -164,7 +174,9 @@ class WindowOptimizer:
         T = obs.num_frames
         H = obs.image_size[1]
         with torch.no_grad():
-            if prev is not None:
+            if cfg.focal_px > 0:  # known intrinsics (CameraInfo): not estimated
+                unit_f = cfg.focal_px / H
+            elif prev is not None:
                 unit_f = prev.focal_px / H
             else:
                 unit_f = focal_from_vfov(cfg.initial_vfov_deg, 1.0)
@@ -173,12 +185,15 @@ class WindowOptimizer:
                                            obs.image_size)
             n_keep = 0 if prev is None else min(prev.joints.shape[0] - prev_offset, T)
             R_wc = torch.zeros(T, 3, 3)
-            if n_keep:
+            if cfg.fixed_camera:  # HuMoR's setting: a static camera with a given extrinsic
+                R_fix, c_fix = _fixed_camera_pose(cfg.camera_pose)
+                R_wc[:] = R_fix
+            elif n_keep:
                 R_wc[:n_keep] = prev.R_wc[prev_offset:prev_offset + n_keep]
             else:
                 up = init.up_in_camera(obs.local3d, obs.local3d_conf, obs.detected)
                 R_wc[0] = gravity_aligned_rotation(torch.as_tensor(up, dtype=torch.float32))
-            start = max(n_keep, 1)
+            start = T if cfg.fixed_camera else max(n_keep, 1)
             for t in range(start, T):
                 use = cfg.use_odometry and odometry is not None and bool(odometry.rot_valid[t - 1])
                 R_wc[t] = R_wc[t - 1] @ odometry.rotation[t - 1].T if use else R_wc[t - 1]
@@ -186,7 +201,9 @@ class WindowOptimizer:
             C = torch.as_tensor(init.stance_foot_camera_path(pc, R_wc.double().numpy(), obs.detected), dtype=torch.float32)
             if cfg.use_odometry and odometry is not None and T > 1:
                 C = _odometry_directed_path(C, R_wc, odometry)
-            if n_keep:
+            if cfg.fixed_camera:
+                C[:] = c_fix
+            elif n_keep:
                 C = C - C[n_keep - 1] + prev.centre[prev_offset + n_keep - 1]
                 C[:n_keep] = prev.centre[prev_offset:prev_offset + n_keep]
             lm_w = np.einsum("tij,tnj->tni", R_wc.double().numpy(), pc) + C.double().numpy()[:, None]
@@ -221,6 +238,11 @@ class WindowOptimizer:
             state.prev_centre = prev.centre[prev_offset:prev_offset + n_keep].clone()
         for p in self._params(state):
             p.requires_grad_(True)
+        if cfg.fixed_camera:
+            for p in (state.omega, state.centre):
+                p.requires_grad_(False)
+        if cfg.focal_px > 0:
+            state.log_f.requires_grad_(False)
         return state
 
     @staticmethod
@@ -230,10 +252,12 @@ class WindowOptimizer:
     def _optimizer(self, s: WindowState) -> torch.optim.Optimizer:
         if s.optimizer is None:
             cfg = self.config
-            s.optimizer = torch.optim.Adam([
-                {"params": [s.z, s.x0, s.root6, s.root_t, s.local6, s.beta], "lr": cfg.lr},
-                {"params": [s.omega, s.centre], "lr": cfg.camera_lr},
-                {"params": [s.log_f], "lr": cfg.focal_lr}])
+            groups = [{"params": [s.z, s.x0, s.root6, s.root_t, s.local6, s.beta], "lr": cfg.lr}]
+            if not cfg.fixed_camera:
+                groups.append({"params": [s.omega, s.centre], "lr": cfg.camera_lr})
+            if cfg.focal_px <= 0:
+                groups.append({"params": [s.log_f], "lr": cfg.focal_lr})
+            s.optimizer = torch.optim.Adam(groups)
         return s.optimizer
 
     # ------------------------------------------------------------------ objective
@@ -259,12 +283,13 @@ class WindowOptimizer:
         terms["pose"] = L.local_pose_loss(lm, R_wc, s.centre, l3, lc)
         terms["shape"] = L.shape_loss(s.beta)
         terms["prior"] = L.prior_loss(r.prior_nll[0], self.model.config.latent)
-        terms["skate"] = L.contact_skate_loss(j, r.contact_prob[0])
+        contact = L.contact_weights(j, r.contact_prob[0], cfg.fps, cfg.kinematic_contacts)
+        terms["skate"] = L.contact_skate_loss(j, contact)
         terms["camera_smooth"] = L.camera_smoothness_loss(R_wc, s.centre)
         terms["overlap"] = L.overlap_loss(j, s.centre, s.prev_joints, s.prev_centre)
         terms["upright"] = L.upright_loss(j)
         if cfg.use_step_planes:
-            terms["step_plane"] = L.step_plane_term(j, r.contact_prob[0], r.step_plane_prob[0])
+            terms["step_plane"] = L.step_plane_term(j, contact, r.step_plane_prob[0])
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
              "camera_smooth": cfg.w_camera_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane}
         if s.guess_joints is not None and s.iterations < cfg.guess_iterations:
