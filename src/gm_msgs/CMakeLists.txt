@@ -17,6 +17,7 @@ set(msg_files
   "msg/GroundTruthBody.msg"
   "msg/Terrain.msg"
   "msg/EvaluationReport.msg"
+  "msg/FocalEstimate.msg"
 )
 
 rosidl_generate_interfaces(${PROJECT_NAME}

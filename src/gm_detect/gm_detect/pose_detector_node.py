@@ -18,13 +18,15 @@ Modes (parameter ``mode``):
 
 ``frame_index`` (parameter ``frame_index_source``): ``arrival`` counts images in arrival order
 from 0 (in live mode dropped frames are counted too, so the index stays the stream position);
-``stamp`` uses ``round((stamp - first_stamp) * nominal_fps)``, robust to drops.
+``stamp`` uses ``round((stamp - first_stamp) * nominal_fps)``, robust to drops; ``epoch`` uses
+``round(stamp * nominal_fps)``, the same index in every node of a live graph even after a restart.
 
 If the same stamp arrives on both topics (a bag with raw and compressed copies) the second is
 ignored (``duplicates``). A frame without a person publishes ``person_detected = false``. An
 unknown encoding, a corrupt/truncated JPEG or a detector error is logged once per kind,
-counted, and the frame skipped; the node never dies of its input. Counters are published on
-``/diagnostics`` every ``stats_period_s`` and logged at shutdown.
+counted, and the frame skipped; the node never dies of its input. Counters, rates and the
+detection time are published on ``/diagnostics`` every ``stats_period_s`` (gm_estimator.diagnostics),
+a one-line status is logged every ``status_log_period_s``, and the counters at shutdown.
 """
 from __future__ import annotations
 
@@ -32,12 +34,14 @@ import sys
 import threading
 from collections import deque
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import time
+
 from rclpy.node import Node
 from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityPolicy,
                        qos_profile_sensor_data)
 from sensor_msgs.msg import CompressedImage, Image
 
+from gm_estimator.diagnostics import Diagnostics
 from gm_estimator.ros_runtime import declare, run_main
 from gm_msgs.msg import Keypoints2D, LocalPose3D
 
@@ -47,7 +51,7 @@ from .node_util import ProblemCounter, log_final
 
 NODE_NAME = "pose_detector"
 MODES = ("live", "bag")
-FRAME_INDEX_SOURCES = ("arrival", "stamp")
+FRAME_INDEX_SOURCES = ("arrival", "stamp", "epoch")
 # How many recent stamps to remember for raw/compressed de-duplication.
 _DEDUP_WINDOW = 64
 # Live mode: history depth of the sensor-data subscription (newest wins anyway).
@@ -96,7 +100,8 @@ class PoseDetectorNode(Node):
                                         "MediaPipe temporal landmark filter (video mode).")
         p["frame_index_source"] = declare(self, "frame_index_source", "arrival", "arrival: "
                                           "count images from 0 in arrival order; stamp: "
-                                          "round((stamp - first stamp) * nominal_fps).",
+                                          "round((stamp - first stamp) * nominal_fps); epoch: "
+                                          "round(stamp * nominal_fps) (live graphs).",
                                           choices=FRAME_INDEX_SOURCES)
         p["nominal_fps"] = declare(self, "nominal_fps", 30.0, "Frame rate for "
                                    "frame_index_source=stamp.", low=0.1, high=1000.0)
@@ -117,6 +122,10 @@ class PoseDetectorNode(Node):
                 smooth_landmarks=p["smooth_landmarks"])
         self.detector = detector
         self.problems = ProblemCounter(self.get_logger())
+        self.diag = Diagnostics.declare(self, "gm_detect", period_param="stats_period_s", status_keys=(
+            "frames_in_hz", "frames_out_hz", "received", "processed", "dropped_superseded", "dropped_stale",
+            "duplicates", "detect_ms"))
+        self.diag.add_source(self.all_counts)
         self._lock = threading.Lock()
         self.stats = dict(received=0, processed=0, published_person=0, published_no_person=0,
                           dropped_superseded=0, dropped_stale=0, duplicates=0)
@@ -139,7 +148,6 @@ class PoseDetectorNode(Node):
         out_qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_kp = self.create_publisher(Keypoints2D, p["keypoints_topic"], out_qos)
         self.pub_3d = self.create_publisher(LocalPose3D, p["pose3d_topic"], out_qos)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
 
         self._slot = None  # live mode: (frame_index, msg, kind) of the newest waiting frame
         self._cv = threading.Condition()
@@ -159,8 +167,6 @@ class PoseDetectorNode(Node):
                                                        cb_cmp, in_qos))
         if not self._subs:
             self.get_logger().warning("both image_topic and compressed_topic are empty: idle")
-        if p["stats_period_s"] > 0:
-            self.create_timer(p["stats_period_s"], self._publish_diagnostics)
         self.get_logger().info(
             f"{self.detector.name} in {p['mode']} mode: {p['image_topic'] or '-'} + "
             f"{p['compressed_topic'] or '-'} -> {p['keypoints_topic']}, {p['pose3d_topic']}")
@@ -172,6 +178,8 @@ class PoseDetectorNode(Node):
         if self._params["frame_index_source"] == "stamp":
             dt = (stamp_ns - self._first_stamp_ns) / _NS
             return max(0, int(round(dt * self._params["nominal_fps"])))
+        if self._params["frame_index_source"] == "epoch":
+            return int(round(stamp_ns / _NS * self._params["nominal_fps"]))
         return self._arrivals
 
     def _on_image(self, msg, kind: str) -> None:
@@ -185,6 +193,7 @@ class PoseDetectorNode(Node):
             self._recent_stamps.append(stamp_ns)
             self._recent_set.add(stamp_ns)
             self.stats["received"] += 1
+            self.diag.tick("frames_in")
             index = self._frame_index(stamp_ns)
             self._arrivals += 1
         if self._worker is None:
@@ -194,6 +203,8 @@ class PoseDetectorNode(Node):
             if self._slot is not None:
                 with self._lock:
                     self.stats["dropped_superseded"] += 1
+                self.diag.degrade("dropped_superseded", "a newer frame arrived while the detector was busy: the "
+                                  "older one is dropped (live mode keeps the newest)", log=False)
             self._slot = (index, msg, kind)
             self._cv.notify()
 
@@ -223,30 +234,35 @@ class PoseDetectorNode(Node):
         if self._worker is not None and self._is_stale(stamp_ns):
             with self._lock:
                 self.stats["dropped_stale"] += 1
+            self.diag.degrade("dropped_stale", f"frame stamped {stamp_ns} is not newer than the last processed "
+                              "one or older than max_latency_s: dropped")
             return
         try:
             bgr = image_to_bgr(msg) if kind == "raw" else compressed_to_bgr(msg)
         except UnsupportedEncoding as e:
             what = msg.encoding if kind == "raw" else msg.format
-            self.problems.report(f"unsupported_encoding:{what}", str(e))
+            self._problem(f"unsupported_encoding:{what}", str(e))
             return
         except CorruptImage as e:
             what = msg.encoding if kind == "raw" else (msg.format or "compressed")
-            self.problems.report(f"corrupt_image:{what}", str(e))
+            self._problem(f"corrupt_image:{what}", str(e))
             return
         except Exception as e:  # noqa: BLE001 -- any decoder failure must not kill the node
-            self.problems.report(f"decode_error:{type(e).__name__}", str(e))
+            self._problem(f"decode_error:{type(e).__name__}", str(e))
             return
+        t0 = time.perf_counter()
         try:
             det = self.detector.detect(bgr)
         except Exception as e:  # noqa: BLE001 -- mediapipe errors skip the frame, not the node
-            self.problems.report(f"detector_error:{type(e).__name__}", str(e))
+            self._problem(f"detector_error:{type(e).__name__}", str(e))
             return
+        self.diag.set("detect_ms", round(1000 * (time.perf_counter() - t0), 1))
         name = self.detector.name
         self.pub_kp.publish(make_keypoints2d(msg.header, index, name, det.person_detected,
                                              det.image_size, det.uv, det.confidence))
         self.pub_3d.publish(make_local_pose3d(msg.header, index, name, det.person_detected,
                                               det.xyz, det.confidence))
+        self.diag.tick("frames_out")
         with self._lock:
             self._last_processed_ns = stamp_ns
             self.stats["processed"] += 1
@@ -261,16 +277,12 @@ class PoseDetectorNode(Node):
         return out
 
     def _publish_diagnostics(self) -> None:
-        counts = self.all_counts()
-        st = DiagnosticStatus(name=f"{self.get_name()}: {self.detector.name}",
-                              hardware_id="gm_detect",
-                              level=DiagnosticStatus.WARN if self.problems.total() else
-                              DiagnosticStatus.OK,
-                              message="problems skipped" if self.problems.total() else "ok")
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in counts.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+        self.diag.publish()
+
+    def _problem(self, kind: str, detail: str) -> None:
+        """Log once per kind and count (ProblemCounter); on /diagnostics it holds WARN for a while."""
+        self.problems.report(kind, detail)
+        self.diag.degrade(kind, detail, log=False)
 
     def destroy_node(self):
         if self._worker is not None:

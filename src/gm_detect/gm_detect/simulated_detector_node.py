@@ -22,7 +22,9 @@ lacks, estimated from the positions: :mod:`gm_detect.skeleton_frames`), projecte
 hip-centred local pose in camera axes, passed through :class:`~gm_detect.simulated.
 SimulatedDetector` and published on the same two topics as the real detector, with the
 body's stamp and ``frame_index``. Unmatched entries older than ``max_buffer`` frames are
-dropped and counted.
+dropped and counted. Counters and rates go to ``/diagnostics`` (gm_estimator.diagnostics) with a
+one-line status log; a stream without CameraInfo (nothing can be projected) is a logged, counted
+degradation, not a silent stall.
 """
 from __future__ import annotations
 
@@ -36,6 +38,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Header
 
+from gm_estimator.diagnostics import Diagnostics
 from gm_estimator.ros_runtime import declare, run_main
 from gm_msgs.msg import GroundTruthBody, Keypoints2D, LocalPose3D
 
@@ -46,6 +49,8 @@ from .simulated import LEFT_HIP, RIGHT_HIP, NoiseParams, SimulatedDetector, proj
 NODE_NAME = "simulated_detector"
 _NS = 1_000_000_000
 _NUM_BODY_JOINTS = 24
+NO_INFO_GRACE_FRAMES = 5
+"""Bodies that may wait for the first CameraInfo (start-up order) before that counts as a degradation."""
 
 # Declared parameter ranges of the noise model: (lo, hi, description).
 _NOISE_PARAM_DOCS = {
@@ -124,6 +129,9 @@ class SimulatedDetectorNode(Node):
         self.landmark_fn = landmark_fn or _default_landmark_fn()
         self.problems = ProblemCounter(self.get_logger())
         self.stats = dict(published=0, published_no_person=0, dropped_unmatched=0)
+        self.diag = Diagnostics.declare(self, "gm_detect", status_keys=(
+            "bodies_in_hz", "frames_out_hz", "published", "published_no_person", "dropped_unmatched"))
+        self.diag.add_source(lambda: dict(self.stats, **self.problems.counts()))
         self._lock = threading.Lock()
         self._bodies: dict[int, GroundTruthBody] = {}
         self._poses: dict[int, PoseStamped] = {}
@@ -146,10 +154,16 @@ class SimulatedDetectorNode(Node):
         while len(buf) > self.max_buffer:
             buf.pop(min(buf))
             self.stats["dropped_unmatched"] += 1
+            self.diag.degrade("dropped_unmatched", f"more than max_buffer {self.max_buffer} unmatched messages "
+                              "waiting (a missing camera pose, body or CameraInfo?): the oldest is dropped")
 
     def _on_body(self, msg: GroundTruthBody) -> None:
         with self._lock:
             self._store(self._bodies, _stamp_ns(msg.header), msg)
+        self.diag.tick("bodies_in")
+        if self._latest_info is None and len(self._bodies) > NO_INFO_GRACE_FRAMES:
+            self.diag.degrade("no_camera_info", "bodies arrive but no CameraInfo (true K) has: they wait, "
+                              f"and beyond max_buffer {self.max_buffer} the oldest are dropped")
         self._match()
 
     def _on_pose(self, msg: PoseStamped) -> None:
@@ -196,6 +210,7 @@ class SimulatedDetectorNode(Node):
                 self._process(body, pose, info)
             except Exception as e:  # noqa: BLE001 -- a bad GT message skips a frame, not the node
                 self.problems.report(f"process_error:{type(e).__name__}", str(e))
+                self.diag.degrade(f"process_error:{type(e).__name__}", str(e), log=False)
 
     # ------------------------------------------------------------------ processing
     def _process(self, body: GroundTruthBody, pose: PoseStamped, info: CameraInfo) -> None:
@@ -222,6 +237,7 @@ class SimulatedDetectorNode(Node):
         self.pub_3d.publish(make_local_pose3d(header, body.frame_index, name, det.person_detected,
                                               det.xyz, det.conf))
         self.stats["published" if det.person_detected else "published_no_person"] += 1
+        self.diag.tick("frames_out")
 
 
 def main(args=None) -> int:

@@ -55,28 +55,44 @@ def _core_delta(d) -> OdometryDelta:
                          bool(d.translation_known), int(d.model))
 
 
+def usable_focal(fe) -> bool:
+    """Pass a focal self-calibration to the estimator as a prior (its weight is 1 / rel_std^2, so an
+    uncertain one pulls little), unless it is no estimate at all."""
+    from gm_odometry.focal_tracker import usable_as_prior
+    return usable_as_prior(fe)
+
+
 class OfflineOdometry:
     """VisualOdometry driven like the odometry node: unbiased per frame, biased re-runs on request."""
 
-    def __init__(self, adopt_focal: bool = True):
-        from gm_odometry.odometry import VisualOdometry
+    def __init__(self, adopt_focal: bool = True, self_calibrate: bool = True):
+        from gm_odometry.focal_tracker import STREAM_CACHE_FUNDAMENTALS, FocalTracker
+        from gm_odometry.odometry import OdometryParams, VisualOdometry
 
-        self.vo = VisualOdometry()
+        self.vo = VisualOdometry(OdometryParams(cache_fundamentals=STREAM_CACHE_FUNDAMENTALS))
+        self.focal = FocalTracker(self.vo) if self_calibrate else None
         self.adopt_focal = adopt_focal
         self.unbiased = []
+        self.focal_estimates = []
 
     def process(self, frame_index: int, stamp_ns: int, image_gray: np.ndarray):
+        """Unbiased delta of this frame (or None) and a new focal estimate (or None)."""
         d = self.vo.process(frame_index, stamp_ns, image_gray)
         if d is not None:
             self.unbiased.append(d)
-        return d
+        fe = self.focal.after_frame(frame_index) if self.focal is not None else None
+        if fe is not None:
+            self.focal_estimates.append((int(frame_index), fe))
+        return d, fe
 
     def request(self, req: BiasRequest):
-        if self.adopt_focal and req.focal_px > 0:
+        # the estimator's focal replaces ours only while our self-calibration is not well posed
+        if self.adopt_focal and req.focal_px > 0 and not (self.focal is not None and self.focal.well_posed):
             self.vo.set_focal(req.focal_px)
+        own = self.focal is not None and self.focal.well_posed
         poses = np.stack([make_pose(R, c) for R, c in zip(req.R_wc, req.centre)])
-        out = self.vo.rerun_biased(req.frame_indices.tolist(), poses, req.bias_weight, req.focal_px, req.window_id,
-                                   req.iteration)
+        out = self.vo.rerun_biased(req.frame_indices.tolist(), poses, req.bias_weight, None if own else req.focal_px,
+                                   req.window_id, req.iteration)
         self.vo.release_before(int(req.frame_indices[0]))
         return [_core_delta(d) for d in out]
 
@@ -103,9 +119,11 @@ def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | Non
             it = tqdm(it, total=n, desc="gm-estimate", unit="frame")
         for k, (_, _, msg) in enumerate(it):
             if odo is not None:
-                d = odo.process(k, ns_from_stamp(msg.header.stamp), decode_compressed(msg))
+                d, fe = odo.process(k, ns_from_stamp(msg.header.stamp), decode_compressed(msg))
                 if d is not None:
                     est.add_delta(_core_delta(d))
+                if fe is not None and usable_focal(fe):
+                    est.set_focal_prior(fe.focal_px, fe.rel_std)
             if k in by_index:
                 est.add_frame(by_index[k])
     est.finish()

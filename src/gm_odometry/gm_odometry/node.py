@@ -6,9 +6,15 @@ Topics (parameters):
   delta_topic (gm_msgs/CameraDelta, default /odometry/delta): one per frame after the first
   bias_topic (gm_msgs/BiasTarget, default /estimator/bias_target) -> biased_topic (gm_msgs/CameraDeltaArray,
     default /odometry/biased) with the same window_id and iteration.
-Frame index: ``frame_index_source`` = "count" (default: arrival order 0, 1, 2, ... over both image topics) or
-"stamp" (round((stamp - first stamp) * nominal_fps), robust to dropped frames). The node keeps a map
-index <-> stamp; BiasTarget.frame_indices are interpreted in this index space, which matches the rest of the
+Frame index: ``frame_index_source`` = "count" (default: arrival order 0, 1, 2, ... over both image topics),
+"stamp" (round((stamp - first stamp) * nominal_fps), robust to dropped frames) or "epoch" (round(stamp *
+nominal_fps): the same index in every node however late it started or whether it restarted; live mode).
+With "stamp" or "epoch", a frame whose index is not above the last processed one (a duplicated or
+out-of-order stamp) is dropped and counted, and skipped indices are counted as dropped upstream.
+Live streams: ``image_reliability`` best_effort subscribes like a sensor-data consumer (a camera driver
+publishes best effort); with a small ``image_queue_depth`` the node then processes the newest frames it
+can and never builds a backlog. Counters, rates and times go to /diagnostics (gm_estimator.diagnostics).
+The node keeps a map index <-> stamp; BiasTarget.frame_indices are interpreted in this index space, which matches the rest of the
 graph when every node counts frames of the same stream (CONVENTIONS.md: frame_index first, stamp second).
 Focal: initial guess from ``vfov_deg`` (70 deg); the BiasTarget's focal_px is adopted when
 ``adopt_estimator_focal``. CameraInfo is read only when ``known_intrinsics`` is true. Ground-truth topics
@@ -23,8 +29,9 @@ from typing import Dict, Optional
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
+from gm_estimator.diagnostics import Diagnostics
 from gm_estimator.geometry import matrix_to_quat, pose_to_matrix
-from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray
+from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray, FocalEstimate
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -35,6 +42,7 @@ from .biased_ransac import RansacParams
 from .features import FeatureParams
 from .image_decode import ImageDecodeError, decode_compressed, decode_image
 from .model_selection import SelectionParams
+from .focal_tracker import STREAM_CACHE_FUNDAMENTALS, FocalTracker
 from .odometry import Delta, OdometryParams, VisualOdometry
 
 #: Bound of the index <-> stamp map (frames).
@@ -42,6 +50,8 @@ _STAMP_MAP_SIZE = 2000
 #: Image queue depth: a biased re-run of a long window blocks the single-threaded executor for a while.
 _IMAGE_QUEUE_DEPTH = 60
 GT_PREFIX = "/gt/"
+INDEX_SOURCES = ("count", "stamp", "epoch")
+RELIABILITIES = ("reliable", "best_effort")
 
 
 def _float(lo, hi, desc):
@@ -77,6 +87,18 @@ def delta_to_msg(d: Delta, frame_id: str) -> CameraDelta:
     return m
 
 
+def focal_estimate_msg(fe, stamp) -> FocalEstimate:
+    """self_calibration.FocalEstimate -> gm_msgs/FocalEstimate (NaN/inf kept: they mean 'unknown')."""
+    m = FocalEstimate()
+    if isinstance(stamp, Time):
+        m.header.stamp = stamp
+    m.header.frame_id = "camera"
+    m.focal_px, m.vfov_deg, m.rel_std = float(fe.focal_px), float(fe.vfov_deg), float(fe.rel_std)
+    m.confidence, m.well_posed, m.pairs_used = float(fe.confidence), bool(fe.well_posed), int(fe.pairs_used)
+    m.reason = fe.reason or ""
+    return m
+
+
 class OdometryNode(Node):
     def __init__(self):
         super().__init__("gm_odometry")
@@ -87,7 +109,10 @@ class OdometryNode(Node):
         dp("bias_topic", "/estimator/bias_target", _str("gm_msgs/BiasTarget input"))
         dp("biased_topic", "/odometry/biased", _str("gm_msgs/CameraDeltaArray output"))
         dp("camera_frame_id", "camera", _str("header.frame_id of published deltas (camera optical frame)"))
-        dp("frame_index_source", "count", _str("'count' (arrival order) or 'stamp' (stamp * nominal_fps)"))
+        dp("frame_index_source", "count", _str("'count' (arrival order), 'stamp' ((stamp - first stamp) * "
+                                               "nominal_fps) or 'epoch' (stamp * nominal_fps; live)"))
+        dp("image_reliability", "reliable", _str("QoS reliability of the image subscriptions: 'reliable' or "
+                                                 "'best_effort' (live camera drivers publish best effort)"))
         dp("nominal_fps", 30.0, _float(1, 1000, "fps for frame_index_source=stamp"))
         dp("internal_height", 320, _int(64, 4096, "SIFT image height in px (input is downscaled, never up)"))
         dp("nfeatures", 500, _int(50, 20000, "SIFT feature cap per frame"))
@@ -111,6 +136,10 @@ class OdometryNode(Node):
         dp("adopt_estimator_focal", True, _str("use BiasTarget.focal_px as the current focal from then on"))
         dp("image_queue_depth", _IMAGE_QUEUE_DEPTH, _int(1, 100000, "images queued while a biased re-run blocks "
                                                              "the node (older ones are dropped)"))
+        dp("self_calibrate", True, _str("estimate the focal from F of frame pairs focal_span apart and publish it "
+                                        "(adopted for E once well posed; off with known_intrinsics)"))
+        dp("focal_span", 8, _int(2, 100, "frames between the frames of a self-calibration pair"))
+        dp("focal_topic", "/odometry/focal", _str("gm_msgs/FocalEstimate output"))
         dp("cache_pairs", 300, _int(2, 100000, "match records kept for biased re-runs (LRU)"))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
 
@@ -120,8 +149,11 @@ class OdometryNode(Node):
             if topic and str(topic).startswith(GT_PREFIX):
                 raise ValueError(f"parameter {name}={topic}: the odometry must never use ground-truth topics")
         self._index_source = g("frame_index_source")
-        if self._index_source not in ("count", "stamp"):
-            raise ValueError(f"frame_index_source must be 'count' or 'stamp', got {self._index_source}")
+        if self._index_source not in INDEX_SOURCES:
+            raise ValueError(f"frame_index_source must be one of {', '.join(INDEX_SOURCES)}, got {self._index_source}")
+        reliability = g("image_reliability")
+        if reliability not in RELIABILITIES:
+            raise ValueError(f"image_reliability must be one of {', '.join(RELIABILITIES)}, got {reliability}")
         self._fps = float(g("nominal_fps"))
         self._frame_id = g("camera_frame_id")
         params = OdometryParams(
@@ -132,18 +164,28 @@ class OdometryNode(Node):
                                 lo_iterations=g("lo_iterations"), s_rt=g("s_rt"), seed=g("seed")),
             selection=SelectionParams(min_matches=g("min_matches"), min_inliers=g("min_inliers"),
                                       static_shift_px=g("static_shift_px"), gric_margin=g("gric_margin")),
-            vfov_deg=g("vfov_deg"), cache_pairs=g("cache_pairs"), cache_frames=g("cache_pairs") + 1)
+            vfov_deg=g("vfov_deg"), cache_pairs=g("cache_pairs"), cache_frames=g("cache_pairs") + 1,
+            cache_fundamentals=STREAM_CACHE_FUNDAMENTALS)
         self.vo = VisualOdometry(params)
         self._adopt_focal = bool(g("adopt_estimator_focal"))
         self._count = 0
         self._first_stamp_ns: Optional[int] = None
         self._stamps: "OrderedDict[int, Time]" = OrderedDict()
         self._bad: Dict[str, int] = {}
+        self._last_index: Optional[int] = None
+        self.diag = Diagnostics.declare(self, "gm_odometry", status_keys=(
+            "frames_in_hz", "deltas_out_hz", "frames_in", "deltas_out", "frames_skipped", "bias_requests",
+            "frame_ms", "rerun_ms"))
 
-        qos_img = QoSProfile(depth=int(g("image_queue_depth")), reliability=ReliabilityPolicy.RELIABLE,
-                             history=HistoryPolicy.KEEP_LAST)
+        qos_img = QoSProfile(depth=int(g("image_queue_depth")), history=HistoryPolicy.KEEP_LAST,
+                             reliability=ReliabilityPolicy.RELIABLE if reliability == "reliable"
+                             else ReliabilityPolicy.BEST_EFFORT)
         self.pub_delta = self.create_publisher(CameraDelta, topics["delta_topic"], 50)
         self.pub_biased = self.create_publisher(CameraDeltaArray, topics["biased_topic"], 10)
+        self.pub_focal = self.create_publisher(FocalEstimate, g("focal_topic"), 10)
+        self.focal_tracker = None
+        if g("self_calibrate") and not g("known_intrinsics"):
+            self.focal_tracker = FocalTracker(self.vo, span=g("focal_span"))
         self.create_subscription(Image, topics["image_topic"], self._on_image, qos_img)
         if topics["compressed_topic"]:
             self.create_subscription(CompressedImage, topics["compressed_topic"], self._on_compressed, qos_img)
@@ -157,6 +199,7 @@ class OdometryNode(Node):
     def _bad_image(self, kind: str, text: str) -> None:
         n = self._bad.get(kind, 0) + 1
         self._bad[kind] = n
+        self.diag.count(f"bad_image.{kind}")
         if n == 1:  # once per kind; the counter is in the diagnostics of later logs
             self.get_logger().warning(f"skipping bad image ({kind}): {text} [further ones counted silently]")
         elif n % 100 == 0:
@@ -165,6 +208,8 @@ class OdometryNode(Node):
     def _index_for(self, stamp: Time) -> int:
         if self._index_source == "count":
             idx = self._count
+        elif self._index_source == "epoch":
+            idx = int(round((stamp.sec * 1_000_000_000 + stamp.nanosec) * 1e-9 * self._fps))
         else:
             ns = stamp.sec * 1_000_000_000 + stamp.nanosec
             if self._first_stamp_ns is None:
@@ -174,7 +219,20 @@ class OdometryNode(Node):
         return idx
 
     def _handle(self, img: np.ndarray, stamp: Time) -> None:
+        import time
+
         idx = self._index_for(stamp)
+        self.diag.tick("frames_in")
+        last = self._last_index
+        if self._index_source != "count" and last is not None:
+            if idx <= last:
+                kind = "duplicate_frame" if idx == last else "out_of_order_frame"
+                self.diag.degrade(kind, f"image with frame index {idx} after {last}: dropped")
+                return
+            if idx > last + 1:
+                self.diag.count("frames_skipped", idx - last - 1)
+        self._last_index = idx
+        t0 = time.perf_counter()
         self._stamps[idx] = stamp
         while len(self._stamps) > _STAMP_MAP_SIZE:
             self._stamps.popitem(last=False)
@@ -182,9 +240,16 @@ class OdometryNode(Node):
             d = self.vo.process(idx, stamp, img)
         except Exception as e:  # defensive: the stream must go on (the core is not expected to raise)
             self.get_logger().error(f"odometry failed on frame {idx}: {e!r}")
+            self.diag.degrade("odometry_error", repr(e))
             return
+        self.diag.set("frame_ms", round(1000 * (time.perf_counter() - t0), 1))
         if d is not None:
             self.pub_delta.publish(delta_to_msg(d, self._frame_id))
+            self.diag.tick("deltas_out")
+        if self.focal_tracker is not None:
+            fe = self.focal_tracker.after_frame(idx)
+            if fe is not None:
+                self.pub_focal.publish(focal_estimate_msg(fe, stamp))
 
     # ---------------------------------------------------------------------------------------- callbacks
     def _on_image(self, msg: Image) -> None:
@@ -208,6 +273,10 @@ class OdometryNode(Node):
             self.get_logger().info(f"known_intrinsics: focal {f:.1f} px from CameraInfo")
 
     def _on_bias(self, msg: BiasTarget) -> None:
+        import time
+
+        t0 = time.perf_counter()
+        self.diag.tick("bias_requests")
         out = CameraDeltaArray()
         out.header.stamp = self.get_clock().now().to_msg()
         out.header.frame_id = self._frame_id
@@ -219,6 +288,8 @@ class OdometryNode(Node):
             self.pub_biased.publish(out)
             return
         focal = float(msg.focal_px) if msg.focal_px > 0 else None
+        if self.focal_tracker is not None and self.focal_tracker.well_posed:
+            focal = None  # our own self-calibration is well posed: keep it for E and R-from-H
         if focal is not None and self._adopt_focal:
             self.vo.set_focal(focal)
         poses = np.array([pose_to_matrix(p) for p in msg.camera_poses]).reshape(-1, 4, 4)
@@ -228,6 +299,7 @@ class OdometryNode(Node):
             d.stamp_b = d.stamp_b if isinstance(d.stamp_b, Time) else self._stamps.get(d.frame_index_b)
             out.deltas.append(delta_to_msg(d, self._frame_id))
         self.pub_biased.publish(out)
+        self.diag.set("rerun_ms", round(1000 * (time.perf_counter() - t0), 1))
         if idx:
             self.vo.release_before(idx[0])  # earlier frames are final for the estimator (issue 6: eviction)
 

@@ -4,6 +4,9 @@
     d = vo.process(frame_index, stamp, image_gray)      # Delta for pair (previous frame, this frame) or None
     ds = vo.rerun_biased(frame_indices, T_world_camera (M, 4, 4), bias_weight, focal_px)   # M - 1 Deltas
     vo.set_focal(f_px); vo.release(frame_indices); vo.summary()
+    vo.match_pair(a, b)          # any pair of frames whose features are cached (e.g. a = b - 8): its F is kept
+    est = vo.focal_estimate()    # focal self-calibration from the kept F (self_calibration.py)
+    est = estimate_focal_from_images(images)           # offline: the same from a list of grey images
 
 Convention (CameraDelta.msg): p_b = R_ba p_a + t_ba, frame a earlier, t_ba unit (scale unknown).
 """
@@ -20,9 +23,19 @@ from .eight_point import intrinsics
 from .features import DEFAULT_CACHE_PAIRS, FeatureExtractor, FeatureParams, Features, LRUCache, Matches
 from .model_selection import (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY, MODEL_NAMES, MODEL_NONE, MODEL_STATIC,
                               PairClassification, SelectionParams, classify_pair, model_seed)
+from .self_calibration import FocalEstimate, SelfCalibParams, design_conditioning
+from .self_calibration import estimate_focal as _focal_from_fundamentals
 
 #: Default initial vertical field of view when the focal is unknown (DESIGN/brief: 70 deg).
 DEFAULT_VFOV_DEG = 70.0
+#: Default bound on the fundamental matrices kept for the focal self-calibration (~150 bytes each).
+DEFAULT_CACHE_FUNDAMENTALS = 4000
+#: Default frame spans of the offline self-calibration pairs (i - span, i): ~0.27 and ~0.53 s at 30 fps, so
+#: the camera has rotated by a degree or more (consecutive pairs: ~0.2 deg, too little; bench_focal.py),
+#: while the pairs still share hundreds of SIFT matches.
+DEFAULT_FOCAL_SPANS = (8, 16)
+#: Default stride between the later frames of consecutive self-calibration pairs.
+DEFAULT_FOCAL_STRIDE = 2
 
 
 def focal_from_vfov(vfov_deg: float, image_height: int) -> float:
@@ -81,7 +94,8 @@ class Delta:
 @dataclass
 class OdometryParams:
     """features / ransac / selection: sub-parameters. vfov_deg: initial focal guess as vertical FoV, used until
-    set_focal() (or focal_px here) is given. cache_frames: features kept (LRU); cache_pairs: match records."""
+    set_focal() (or focal_px here) is given. cache_frames: features kept (LRU); cache_pairs: match records;
+    cache_fundamentals: F of fundamental pairs kept for focal_estimate() (LRU, independent of release())."""
 
     features: FeatureParams = field(default_factory=FeatureParams)
     ransac: RansacParams = field(default_factory=RansacParams)
@@ -90,6 +104,7 @@ class OdometryParams:
     focal_px: Optional[float] = None
     cache_frames: int = DEFAULT_CACHE_PAIRS + 1
     cache_pairs: int = DEFAULT_CACHE_PAIRS
+    cache_fundamentals: int = DEFAULT_CACHE_FUNDAMENTALS
 
 
 @dataclass
@@ -116,6 +131,9 @@ class VisualOdometry:
         self._image_size: Optional[tuple] = None
         self._last: Optional[int] = None
         self._counts: Dict[str, int] = {name: 0 for name in MODEL_NAMES.values()}
+        #: (a, b) -> (F (3, 3), inliers, design conditioning, image size) of every pair classified fundamental
+        #: (self-calibration input).
+        self._fundamentals = LRUCache(self.params.cache_fundamentals)
         #: last per-frame timings in seconds: detect, match, ransac (model selection incl. both RANSACs).
         self.last_timing: Dict[str, float] = {}
 
@@ -176,6 +194,7 @@ class VisualOdometry:
         self.last_timing.update(match=t1 - t0, ransac=t2 - t1)
         rec = _PairRecord(m, cls, stamp_a, stamp_b)
         self._pairs.put((a, b), rec)
+        self._keep_fundamental(a, b, cls, m)
         return self._delta(a, b, rec, cls.result, self._focal), rec
 
     def _delta(self, a: int, b: int, rec: _PairRecord, res: Optional[RansacResult], focal: float,
@@ -243,6 +262,65 @@ class VisualOdometry:
             out.append(d)
         return out
 
+    # ------------------------------------------------------------------------------- focal self-calibration
+    def _keep_fundamental(self, a: int, b: int, cls: PairClassification, m: Matches) -> None:
+        if cls.model == MODEL_FUNDAMENTAL and cls.result is not None:
+            inl = cls.result.inliers
+            cond = design_conditioning(m.pts_a[inl], m.pts_b[inl]) if inl.sum() >= 9 else float("nan")
+            self._fundamentals.put((int(a), int(b)), (np.array(cls.result.M, dtype=float), cls.result.n_inliers,
+                                                      cond, self._image_size))
+
+    def match_pair(self, a: int, b: int) -> Optional[PairClassification]:
+        """Match and classify any pair (a, b) of frames whose features are still cached (e.g. b - a = 8 for a
+        wider baseline than consecutive frames) and keep its F for focal_estimate() when it is fundamental.
+
+        Does not touch the per-pair match cache, the summary() counts or last_timing, so the odometry's
+        outputs are unchanged. Returns the classification (unbiased RANSAC result in .result), or None when a
+        frame's features are not cached (never processed, or released)."""
+        a, b = int(a), int(b)
+        fa, fb = self._frames.get(a), self._frames.get(b)
+        if fa is None or fb is None or self._image_size is None or a == b:
+            return None
+        if fa[0].image_size != fb[0].image_size:
+            return None
+        m = self._extractor.match(fa[0], fb[0])
+        cls = classify_pair(m.pts_a, m.pts_b, self._C(), self.params.ransac, self.params.selection,
+                            _pair_seed(a, b))
+        self._keep_fundamental(a, b, cls, m)
+        return cls
+
+    def fundamental_pairs(self, min_span: int = 1, max_span: Optional[int] = None) -> List[tuple]:
+        """Kept fundamental pairs of the current image size as (a, b, F (3, 3) px, inliers, conditioning), oldest
+        first, with b - a within [min_span, max_span]. conditioning: design_conditioning() of the inliers."""
+        out = []
+        for (a, b) in self._fundamentals.keys():
+            span = abs(b - a)
+            if span >= min_span and (max_span is None or span <= max_span):
+                F, n_inl, cond, size = self._fundamentals.get((a, b))   # gets in key order keep the LRU order
+                if size == self._image_size:
+                    out.append((a, b, F, n_inl, cond))
+        return out
+
+    def focal_estimate(self, params: Optional[SelfCalibParams] = None, min_span: int = 1,
+                       max_span: Optional[int] = None) -> FocalEstimate:
+        """Focal self-calibration (self_calibration.estimate_focal) from the kept fundamental pairs with span
+        b - a in [min_span, max_span], weighted by their inlier counts, bootstrapped in time blocks of the
+        largest span used (pairs whose later frames b fall in one block share frames: one group), pairs with
+        an ill-conditioned F (design conditioning < params.min_conditioning) dropped. Reads no camera info:
+        only images.
+        Returns a FocalEstimate (focal_px, vfov_deg, confidence, well_posed, pairs_used, rel_std, ...);
+        focal_px is nan before any fundamental pair. Does not call set_focal(): the caller decides."""
+        pairs = self.fundamental_pairs(min_span, max_span)
+        if self._image_size is None or not pairs:
+            return FocalEstimate(float("nan"), float("nan"), float("inf"), 0.0, False, 0,
+                                 reason="no fundamental pairs yet")
+        Fs = np.stack([p[2] for p in pairs])
+        w = np.array([p[3] for p in pairs], dtype=float)
+        block = max(abs(p[1] - p[0]) for p in pairs)
+        groups = np.array([p[1] // block for p in pairs])
+        cond = np.array([p[4] for p in pairs], dtype=float)
+        return _focal_from_fundamentals(Fs, self._image_size, w, params, groups=groups, conditioning=cond)
+
     # ---------------------------------------------------------------------------------------- housekeeping
     def release(self, frame_indices: Sequence[int]) -> None:
         """Forget matches of pairs inside frame_indices and those frames' features (a window became final).
@@ -277,3 +355,28 @@ class VisualOdometry:
         total = sum(self._counts.values())
         return {"pairs": total, **self._counts,
                 "fractions": {k: (v / total if total else 0.0) for k, v in self._counts.items()}}
+
+
+def estimate_focal_from_images(images, spans: Sequence[int] = DEFAULT_FOCAL_SPANS,
+                               stride: int = DEFAULT_FOCAL_STRIDE,
+                               odometry: Optional[OdometryParams] = None,
+                               calibration: Optional[SelfCalibParams] = None,
+                               include_consecutive: bool = False) -> FocalEstimate:
+    """Offline focal self-calibration of a clip: images is an iterable of (H, W) uint8 grey frames (30 fps).
+
+    Every frame goes through VisualOdometry.process(); pairs (i - s, i) for every span s in spans (frames,
+    each < odometry.cache_frames) and every stride-th i are matched with match_pair(); the estimate uses those
+    (plus the consecutive pairs when include_consecutive). The images are the only input (no camera info)."""
+    spans = sorted({int(s) for s in spans})
+    if not spans or spans[0] < 1 or stride < 1:
+        raise ValueError(f"spans and stride must be >= 1, got {spans}, {stride}")
+    vo = VisualOdometry(odometry or OdometryParams())
+    if spans[-1] >= vo.params.cache_frames:
+        raise ValueError(f"span {spans[-1]} needs cache_frames > {spans[-1]}, got {vo.params.cache_frames}")
+    for i, img in enumerate(images):
+        vo.process(i, None, img)
+        for s in spans:
+            if s > 1 and i >= s and i % stride == 0:
+                vo.match_pair(i - s, i)
+    # Only spans 1 (process) and `spans` were matched, so a span range selects exactly the wanted pairs.
+    return vo.focal_estimate(calibration, min_span=1 if include_consecutive else spans[0], max_span=spans[-1])

@@ -40,6 +40,7 @@ class EstimatorConfig:
     w_step_plane: float = 1.0
     w_camera_smooth: float = 50.0
     w_overlap: float = 10.0
+    w_focal_prior: float = 0.05
     w_upright: float = 100.0
     w_guess: float = 10.0
     guess_iterations: int = 30
@@ -106,6 +107,7 @@ DESCRIPTIONS: dict[str, str] = {
     "w_step_plane": "weight of L_S, step planes (eq. 5.13), per m",
     "w_camera_smooth": "weight of the camera acceleration penalty",
     "w_upright": "weight of the mean trunk verticality (fixes the world tilt gauge)",
+    "w_focal_prior": "weight of odometry's self-calibrated focal (per squared std of log f), variants with odometry",
     "w_overlap": "weight of continuity with the previous window on overlapping frames, per m^2",
     "w_guess": "weight of the initial guess (IK fit) the first guess_iterations fit, per m^2",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",

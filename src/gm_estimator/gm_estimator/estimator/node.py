@@ -39,8 +39,10 @@ import threading
 import time
 from dataclasses import fields
 
+import numpy as np
 import torch
-from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray, GlobalEstimate, Keypoints2D, LocalPose3D
+from gm_msgs.msg import (BiasTarget, CameraDelta, CameraDeltaArray, FocalEstimate, GlobalEstimate, Keypoints2D,
+                         LocalPose3D)
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -53,6 +55,7 @@ from .observations import FrameObservation
 from .pairing import FramePairer
 from .ros_messages import (bias_target_msg, delta_from_msg, frame_from_msgs, global_estimate_msg, markers_msg,
                            stamp_ns)
+from .sliding import focal_usable_as_prior
 from .sliding import BiasRequest, FrameEstimate, SlidingWindowEstimator, WindowReport
 
 MODES = ("cvae",)
@@ -85,13 +88,22 @@ class EstimatorNode(Node):
             if f.name in ("variant", "fixed_ground", "use_step_planes", "use_odometry"):
                 continue
             lo, hi = _RANGES.get(f.name, (None, None))
-            kw[f.name] = declare(self, f.name, getattr(base, f.name), DESCRIPTIONS[f.name], low=lo, high=hi,
+            default = getattr(base, f.name)
+            default = list(default) if isinstance(default, tuple) else default
+            kw[f.name] = declare(self, f.name, default, DESCRIPTIONS[f.name], low=lo, high=hi,
                                  choices=SCHEDULES if f.name == "schedule" else None)
+        kw["camera_pose"] = tuple(float(v) for v in kw["camera_pose"])
         self.config = base.with_(**kw)
         EstimatorConfig.__post_init__(self.config)
         weights = declare(self, "weights", "", "cVAE weights file ('' = the shipped cvae/weights/cvae.pt, or "
                           "cvae_fixed_ground.pt for the fixed_ground variant)")
         threads = declare(self, "torch_threads", 1, "CPU threads for the optimisation", low=1, high=64)
+        focal_topic = declare(self, "focal_topic", "/odometry/focal", "gm_msgs/FocalEstimate input: odometry's "
+                              "focal self-calibration, used as a prior by variants with odometry")
+        self.known_intrinsics = declare(self, "known_intrinsics", False, "take the focal length from CameraInfo "
+                                        "(results are labelled so) instead of estimating it; frames wait for it")
+        self.camera_info_topic = declare(self, "camera_info_topic", "/camera/camera_info",
+                                         "sensor_msgs/CameraInfo input, read only with known_intrinsics")
         self.flush_idle_s = declare(self, "flush_idle_s", 2.0, "optimise and publish pending frames when no "
                                     "frame arrived for this long, s (end of a stream)", low=0.1, high=3600.0)
         self.delta_wait_s = declare(self, "delta_wait_s", 2.0, "how long a frame waits for its unbiased odometry "
@@ -128,6 +140,10 @@ class EstimatorNode(Node):
         qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(Keypoints2D, topics["keypoints_topic"], self._on_keypoints, qos)
         self.create_subscription(LocalPose3D, topics["pose_topic"], self._on_pose, qos)
+        if self.known_intrinsics:
+            from sensor_msgs.msg import CameraInfo
+            self.create_subscription(CameraInfo, self.camera_info_topic, self._on_camera_info, 10)
+        self.create_subscription(FocalEstimate, focal_topic, self._on_focal, 10)
         self.sub_delta = self.create_subscription(CameraDelta, topics["delta_topic"], self._on_delta, qos)
         self.create_subscription(CameraDeltaArray, topics["biased_topic"], self._on_biased, 10)
         self.pairer = FramePairer()
@@ -219,6 +235,17 @@ class EstimatorNode(Node):
             self.diag.count("frames_without_person")
         return f
 
+    def _on_focal(self, msg):
+        if focal_usable_as_prior(msg.focal_px, msg.rel_std, msg.pairs_used):
+            self.work.put(("focal", (float(msg.focal_px), float(msg.rel_std))))
+
+    def _on_camera_info(self, msg):
+        f = float(msg.k[0])
+        if f > 0 and self.config.focal_px <= 0:
+            self.config = self.config.with_(focal_px=f)
+            self.estimator.set_config(self.config)
+            self.get_logger().info(f"known intrinsics: focal {f:.1f} px from {self.camera_info_topic}")
+
     def _on_delta(self, msg):
         d = delta_from_msg(msg)
         if self.provisional and d.valid:
@@ -240,23 +267,16 @@ class EstimatorNode(Node):
             self.work.put(("finish", None))
             self.last_frame_time = None
 
-    def _status(self):
-        self.diag.log_status()
-
     # ---------------------------------------------------------------- live: provisional estimates
     def _publish_provisional(self, f: FrameObservation):
         e = self._provisional(f)
         if e is not None:
-            self.pub_global.publish(global_estimate_msg(e, mode=self.mode, variant=self.config.variant,
-                                                        detector=self.detector))
+            self.pub_global.publish(self._estimate_msg(e))
             self.diag.tick("provisional_out")
 
     def _provisional(self, f: FrameObservation):
         """Extrapolated estimate of a frame no window has reached (see the module docstring)."""
-        import numpy as np
-
         from .initialisation import lift_translation
-        from .sliding import FrameEstimate
 
         snap = self.snapshot
         if snap is None or f.frame_index <= snap[0].frame_index:
@@ -319,6 +339,8 @@ class EstimatorNode(Node):
             try:
                 if kind == "frame":
                     held.append(item)
+                elif kind == "focal":
+                    self.estimator.set_focal_prior(*item)
                 elif kind == "delta":
                     self.seen_deltas.add(int(item.frame_b))
                     self._guarded(lambda: self.estimator.add_delta(item))
@@ -329,7 +351,7 @@ class EstimatorNode(Node):
                     self.last_added = None
                 # Release frames in order once their delta is in (or waiting longer makes no sense), so a
                 # window never starts before its odometry and results do not depend on message timing.
-                while held:
+                while held and not (self.known_intrinsics and self.config.focal_px <= 0):
                     f, t_in = held[0]
                     waiting = (self.config.use_odometry and self.sub_delta.get_publisher_count() > 0
                                and int(f.frame_index) not in self.seen_deltas and self.first_frame_seen
@@ -417,7 +439,8 @@ class EstimatorNode(Node):
         self.diag.set("odometry", "biased" if answers else "cvae-only")
 
     def _emit(self, e: FrameEstimate):
-        m = global_estimate_msg(e, mode=self.mode, variant=self.config.variant, detector=self.detector)
+        m = global_estimate_msg(e, mode=self.mode, variant=self.config.variant, detector=self.detector,
+                                known_intrinsics=self.config.focal_px > 0)
         self.pub_global.publish(m)
         if self.pub_markers is not None:
             self.pub_markers.publish(markers_msg(e, m.header.stamp))
@@ -426,9 +449,13 @@ class EstimatorNode(Node):
         if self.provisional:
             self._remember(e)
 
+    def _estimate_msg(self, e: FrameEstimate):
+        """A non-final (live) estimate, labelled like the final ones."""
+        return global_estimate_msg(e, mode=self.mode, variant=self.config.variant, detector=self.detector,
+                                   known_intrinsics=self.config.focal_px > 0)
+
     def _emit_first_pass(self, e: FrameEstimate):
-        self.pub_global.publish(global_estimate_msg(e, mode=self.mode, variant=self.config.variant,
-                                                    detector=self.detector))
+        self.pub_global.publish(self._estimate_msg(e))
         self.diag.tick("first_pass_out")
         if self.provisional:
             self._remember(e)

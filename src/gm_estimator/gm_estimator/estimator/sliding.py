@@ -15,6 +15,7 @@ Without one (or with ``use_odometry`` off) it runs cVAE-only and says so in ``st
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
@@ -91,6 +92,17 @@ class WindowReport:
     translation_agreement_deg: float = float("nan")
 
 
+FOCAL_PRIOR_MAX_REL_STD = 0.5
+FOCAL_PRIOR_MIN_PAIRS = 5
+
+
+def focal_usable_as_prior(focal_px: float, rel_std: float, pairs_used: int) -> bool:
+    """Whether an odometry focal self-calibration is worth a prior (its weight is 1 / rel_std^2, so an
+    uncertain one pulls little): finite, from enough frame pairs, not hopelessly uncertain."""
+    return (math.isfinite(focal_px) and focal_px > 0 and math.isfinite(rel_std)
+            and rel_std <= FOCAL_PRIOR_MAX_REL_STD and int(pairs_used) >= FOCAL_PRIOR_MIN_PAIRS)
+
+
 RequestFn = Callable[[BiasRequest], Optional[Sequence[OdometryDelta]]]
 
 
@@ -117,6 +129,12 @@ class SlidingWindowEstimator:
         self.window_id = 0
         self.restart = True
         self.reports: list[WindowReport] = []
+
+    def set_focal_prior(self, focal_px: float, rel_std: float) -> None:
+        """Odometry's well-posed focal self-calibration: the next windows start from it and keep near it
+        (variants with odometry only; others ignore it, as they ignore odometry)."""
+        if self.config.use_odometry and focal_px > 0 and math.isfinite(focal_px):
+            self.optimizer.focal_prior = (float(focal_px), float(rel_std))
 
     def set_config(self, config: EstimatorConfig) -> None:
         """Adopt a changed configuration (e.g. a focal length that became known) for the next windows."""

@@ -32,6 +32,8 @@ from .observations import OdometryDelta, WindowObservations
 LOG_UNIT_FOCAL_RANGE = (math.log(0.15), math.log(5.0))
 """Unit focal is kept within [0.15, 5] (vertical FoV ~ 168 deg .. 11 deg) so a bad iterate cannot run away."""
 
+MIN_FOCAL_PRIOR_REL_STD = 0.01
+"""Floor of the odometry focal prior's relative std: never trust the self-calibration beyond 1 %."""
 ROBUST_START_FACTOR = 4.0
 """The reprojection kernel starts this many times wider than ``robust_scale`` and narrows over the
 first pass (graduated non-convexity)."""
@@ -160,6 +162,8 @@ class WindowOptimizer:
         self.model = model
         self.config = config
         self.skeleton = skeleton or default_skeleton()
+        # (focal_px, rel_std) self-calibrated by odometry, or None (set by SlidingWindowEstimator)
+        self.focal_prior: Optional[tuple[float, float]] = None
         for p in model.parameters():
             p.requires_grad_(False)
 
@@ -176,6 +180,8 @@ class WindowOptimizer:
         with torch.no_grad():
             if cfg.focal_px > 0:  # known intrinsics (CameraInfo): not estimated
                 unit_f = cfg.focal_px / H
+            elif self.focal_prior is not None and prev is None:
+                unit_f = self.focal_prior[0] / H
             elif prev is not None:
                 unit_f = prev.focal_px / H
             else:
@@ -292,6 +298,12 @@ class WindowOptimizer:
             terms["step_plane"] = L.step_plane_term(j, contact, r.step_plane_prob[0])
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
              "camera_smooth": cfg.w_camera_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane}
+        if self.focal_prior is not None and cfg.focal_px <= 0:
+            # odometry's self-calibration (singular values of E = K^T F K): a Gaussian on log f
+            f0, rel = self.focal_prior
+            sigma = max(float(rel), MIN_FOCAL_PRIOR_REL_STD)
+            terms["focal_prior"] = ((torch.log(f_px) - math.log(f0)) / sigma).square()
+            w["focal_prior"] = cfg.w_focal_prior
         if s.guess_joints is not None and s.iterations < cfg.guess_iterations:
             terms["guess"] = (j - s.guess_joints).square().sum(-1).mean()
             w["guess"] = cfg.w_guess
