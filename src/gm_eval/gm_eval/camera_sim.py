@@ -63,6 +63,40 @@ def stamp_of_index(k: int, fps: float) -> int:
     return int(round(k * NS / fps))
 
 
+def in_burst(pos: int, burst_at: int, burst_frames: int) -> bool:
+    return burst_at >= 0 and burst_at <= pos < burst_at + burst_frames
+
+
+def delivery_schedule(total: int, swap_every: int = 0, burst_at: int = -1, burst_frames: int = 0,
+                      burst_factor: float = 10.0):
+    """Delivery order of a camera stream with the sim's faults, lazily (a loop is endless).
+
+    Yields (stream position, due time in frame periods after the first frame, swapped) in delivery
+    order: normally (j, j); with ``swap_every`` N, frame j = kN - 1 is delivered right after j + 1
+    (swapped True on the later one); frames of a burst [burst_at, burst_at + burst_frames) are held
+    until the last of them is captured and then delivered at ``burst_factor`` x the frame rate."""
+    held: list[int] = []
+    pos = 0
+    while pos < total:
+        if in_burst(pos, burst_at, burst_frames):
+            held.append(pos)
+            if len(held) == burst_frames or pos + 1 == total:
+                t0 = float(held[-1])
+                for i, p in enumerate(held):
+                    yield p, t0 + i / burst_factor, False
+                held.clear()
+            pos += 1
+            continue
+        if swap_every and (pos + 1) % swap_every == 0 and pos + 1 < total \
+                and not in_burst(pos + 1, burst_at, burst_frames):
+            yield pos + 1, float(pos + 1), False
+            yield pos, float(pos + 1), True
+            pos += 2
+            continue
+        yield pos, float(pos), False
+        pos += 1
+
+
 @dataclass
 class BagFrame:
     """One image of the bag and the messages that share its header stamp (raw CDR bytes)."""
@@ -125,7 +159,11 @@ class CameraSim(Node):
         self.start_delay = declare(self, "start_delay_s", 1.0, "Wait this long after start (DDS discovery), s.",
                                    low=0.0, high=600.0)
         self.wait_subs = declare(self, "wait_for_subscribers_s", 0.0, "Then wait up to this long for an image "
-                                 "subscriber, s (0 = a camera does not wait).", low=0.0, high=600.0)
+                                 "subscriber (and the wait_for_publishers), s (0 = a camera does not wait).",
+                                 low=0.0, high=600.0)
+        self.wait_pubs = list(declare(self, "wait_for_publishers", [], "Topics that must have a publisher before "
+                                      "the first frame (e.g. /estimator/global: the graph is up), within "
+                                      "wait_for_subscribers_s."))
         self.duplicate_every = declare(self, "duplicate_every", 0, "Fault: publish every N-th frame twice with "
                                        "the same stamp (0 = off).", low=0, high=1000000)
         self.swap_every = declare(self, "swap_every", 0, "Fault: publish every N-th frame after the next one "
@@ -177,33 +215,14 @@ class CameraSim(Node):
 
     # ------------------------------------------------------------------ schedule
     def _in_burst(self, pos: int) -> bool:
-        return self.burst_at >= 0 and self.burst_at <= pos < self.burst_at + self.burst_frames
+        return in_burst(pos, self.burst_at, self.burst_frames)
 
     def _iter_schedule(self):
-        """(stream position, due time in frame periods after k0) in delivery order, lazily (a loop is
-        endless). Swaps and the burst follow the fault parameters."""
-        total = self._total_frames()
-        held: list[int] = []  # burst frames held back until the last of them is captured
-        pos = 0
-        while pos < total:
-            if self._in_burst(pos):
-                held.append(pos)
-                if len(held) == self.burst_frames or pos + 1 == total:
-                    t0 = float(held[-1])
-                    for i, p in enumerate(held):
-                        yield p, t0 + i / self.burst_factor
-                    held.clear()
-                pos += 1
-                continue
-            if self.swap_every and (pos + 1) % self.swap_every == 0 and pos + 1 < total \
-                    and not self._in_burst(pos + 1):
+        for pos, due, swapped in delivery_schedule(self._total_frames(), self.swap_every, self.burst_at,
+                                                   self.burst_frames, self.burst_factor):
+            if swapped:
                 self.diag.count("swapped")
-                yield pos + 1, float(pos + 1)
-                yield pos, float(pos + 1)
-                pos += 2
-                continue
-            yield pos, float(pos)
-            pos += 1
+            yield pos, due
 
     def _total_frames(self) -> int:
         if self.max_frames:
@@ -219,9 +238,17 @@ class CameraSim(Node):
             if self._stop.wait(SLEEP_SLICE_S):
                 return False
         t1 = time.monotonic()
-        while self.wait_subs > 0 and self.pub_image.get_subscription_count() == 0 and time.monotonic() - t1 < self.wait_subs:
+
+        def ready():
+            return (self.pub_image.get_subscription_count() > 0
+                    and all(self.count_publishers(t) > 0 for t in self.wait_pubs))
+
+        while self.wait_subs > 0 and not ready() and time.monotonic() - t1 < self.wait_subs:
             if self._stop.wait(SLEEP_SLICE_S):
                 return False
+        if self.wait_subs > 0 and not ready():
+            self.diag.degrade("started_unready", f"the graph was not ready within {self.wait_subs:g} s: "
+                              "publishing anyway")
         return True
 
     def _run(self):

@@ -13,7 +13,6 @@ counts and fitted scales in extra_names / extra_values.
 from __future__ import annotations
 
 import math
-import signal
 import sys
 
 from rclpy.duration import Duration
@@ -121,26 +120,10 @@ def _deg(x: float) -> str:
     return f"{x:.2f} deg" if math.isfinite(x) else "n/a"
 
 
-def _make_node() -> Evaluator:
-    """The node, with SIGINT raising KeyboardInterrupt instead of rclpy's handler.
-
-    rclpy's own SIGINT handler shuts the context down before run_node's on_shutdown runs, and a
-    shut-down context cannot publish: the final report would be lost. With Python's default
-    handler, run_node catches the KeyboardInterrupt and calls close() while the context lives.
-    run_node's SIGTERM handler (set after rclpy.init) is kept.
-    """
-    from rclpy.signals import uninstall_signal_handlers
-
-    term = signal.getsignal(signal.SIGTERM)
-    uninstall_signal_handlers()
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    if callable(term):
-        signal.signal(signal.SIGTERM, term)
-    return Evaluator()
-
-
 def main(args=None) -> int:
-    return run_main("gm-evaluator", _make_node, args, errors=(ValueError, LookupError),
+    # run_node installs no rclpy signal handler, so the context still lives in on_shutdown and the
+    # final report can be published there.
+    return run_main("gm-evaluator", Evaluator, args, errors=(ValueError, LookupError),
                     on_shutdown=lambda n: n.close())
 
 

@@ -92,6 +92,8 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
     recorded = dict(OUTPUT_TOPICS)
     if uses_estimator:
         recorded.update(ESTIMATOR_TOPICS)
+    if uses_odometry:
+        recorded["/odometry/focal"] = "gm_msgs/msg/FocalEstimate"
     if not uses_odometry:
         recorded.pop("/odometry/delta")
         recorded.pop("/odometry/biased", None)

@@ -18,6 +18,20 @@ Per clip we keep (frames 1..T-1 of a T-frame clip, i.e. the egocentric frames of
 (T-1, 2) {0,1}, ``plane`` (T-1,) {0,1} step-plane label S_t (contacts.detect_contacts), plus the
 absolute pose of every frame (root_rot, root_trans, local_rot) so that any frame can serve as the
 ``InitialState`` of a rollout, and ``beta``.
+
+``fixed_ground`` variant (``add_features(c, fixed_ground=True)``, ``gm-train-cvae --fixed-ground``; HuMoR /
+thesis chapter 3, no z-traversal): the z slot of ``trans_vel`` is the *absolute* root height. Absolute
+heights are only comparable across clips if every clip has its ground at the same z, and the mocap
+clips do not (the foot joints of the corpus touch down anywhere between -4 cm and +10 cm, one clip starts
+on a 1.4 m platform). So each clip is first translated vertically so that its **ground level at the
+start** is z = 0 (docs/CONVENTIONS.md: the ground of a flat scene is z = 0), see :func:`ground_level`:
+the lowest foot-joint contact height among the contacts that begin in the first ``GROUND_WINDOW_S``
+seconds, minus ``procedural.SOLE_BELOW_FOOT`` (the foot joint's height above the sole of a planted foot).
+``root_trans`` and ``joints`` of the clip are shifted by the same amount (so the initial states of
+rollouts agree with the features), the original level is kept in ``meta["ground_z"]``. The root height
+in the features is therefore "pelvis above the ground the clip starts on": a clip that climbs stairs
+ends with larger heights, a user of the model must put the ground under frame 0 at z = 0.
+Contact and step-plane labels are unaffected (they depend on speeds and height differences only).
 """
 from __future__ import annotations
 
@@ -47,6 +61,12 @@ SPEED_FACTORS: tuple[float, ...] = (0.85, 1.15)
 variation of a subject's own cadence, so the copies stay plausible human motion."""
 
 MIN_CLIP_FRAMES = 8
+
+GROUND_WINDOW_S = 1.0
+"""fixed_ground: contacts starting within this many seconds of frame 0 define the clip's ground level."""
+GROUND_STANCE_FRAMES = 5
+"""fixed_ground: a contact's height = mean foot-joint z over its first frames (up to this many), which
+is less sensitive to the touch-down frame than the single onset frame."""
 
 
 def _mirror_perm() -> list[int]:
@@ -198,11 +218,55 @@ def augment(clips: Sequence[Clip], mirror_: bool = True, speeds: Sequence[float]
 
 
 # ------------------------------------------------------------------------------------- features
-def add_features(c: Clip) -> Clip:
-    """Fill ``feat``, ``contact``, ``plane`` of a clip (frames 1..T-1)."""
+def ground_level(joints, fps: float = FPS, labels=None) -> float:
+    """Ground level (m, world z) under the start of a clip, for the fixed_ground features.
+
+    = min over the foot contacts that begin in the first ``GROUND_WINDOW_S`` s of their height (mean
+    foot-joint z over the first ``GROUND_STANCE_FRAMES`` frames of the contact), minus
+    ``SOLE_BELOW_FOOT``. Fallbacks: no contact begins in that window -> the first contact of the clip;
+    no contact at all -> the lowest foot-joint z of the clip (minus ``SOLE_BELOW_FOOT``).
+
+    joints (T, 24, 3) m (tensor or array); labels: ``detect_contacts`` of these joints (optional).
+    """
+    from ..body.contacts import event_heights
+    from ..body.procedural import SOLE_BELOW_FOOT
+    from ..body.topology import FOOT_JOINTS
+    j = joints.detach().cpu().double().numpy() if isinstance(joints, torch.Tensor) else np.asarray(joints, np.float64)
+    lab = labels if labels is not None else detect_contacts(j, fps=fps)
+    ev = list(lab.events)
+    if ev:
+        early = [e for e in ev if e[0] < GROUND_WINDOW_S * fps] or ev[:1]
+        h = event_heights(j, early, lab.in_contact, GROUND_STANCE_FRAMES)
+        g = float(h.min())
+    else:
+        g = float(j[:, list(FOOT_JOINTS), 2].min())
+    return g - SOLE_BELOW_FOOT
+
+
+def add_features(c: Clip, fixed_ground: bool = False) -> Clip:
+    """Fill ``feat``, ``contact``, ``plane`` of a clip (frames 1..T-1).
+
+    fixed_ground: HuMoR variant -- first shift the clip vertically so that its ground level
+    (:func:`ground_level`) is z = 0 (``root_trans`` and ``joints`` change, ``meta["ground_z"]`` keeps the
+    shift), then compute the features with the absolute root height in the z slot of ``trans_vel``.
+    """
+    if fixed_ground:
+        lab = detect_contacts(c.joints.numpy(), fps=FPS)
+        g = ground_level(c.joints, FPS, lab)
+        dz = torch.tensor([0.0, 0.0, g], dtype=c.root_trans.dtype)
+        c.root_trans = c.root_trans - dz
+        c.joints = c.joints - dz.to(c.joints.dtype)
+        c.meta = {**c.meta, "ground_z": float(c.meta.get("ground_z", 0.0)) + g}  # meta may be shared: copy
+        e = ego.egocentrize(c.local_rot[:, 0], c.root_trans, c.local_rot, c.joints, fps=FPS, fixed_ground=True)
+        c.feat = ego.to_features(e).float()
+        return _add_labels(c, lab)
     e = ego.egocentrize(c.local_rot[:, 0], c.root_trans, c.local_rot, c.joints, fps=FPS)
     c.feat = ego.to_features(e).float()
     lab = detect_contacts(c.joints.numpy(), fps=FPS)
+    return _add_labels(c, lab)
+
+
+def _add_labels(c: Clip, lab) -> Clip:
     # Contact of egocentric frame t = "foot static between frames t-1 and t" (detect_contacts uses the
     # forward difference t -> t+1, so that is its entry t-1). Then the label matches the joint velocity
     # inside x_t, and the estimator's skating term pairs it with the displacement t-1 -> t.
@@ -211,14 +275,18 @@ def add_features(c: Clip) -> Clip:
     return c
 
 
-def prepare(source: str | Path, augment_train: bool = True, val_subjects: Sequence[str] = VAL_SUBJECTS):
-    """Load, split, augment (train only) and featurise. Returns (train_clips, val_clips)."""
+def prepare(source: str | Path, augment_train: bool = True, val_subjects: Sequence[str] = VAL_SUBJECTS,
+            fixed_ground: bool = False):
+    """Load, split, augment (train only) and featurise. Returns (train_clips, val_clips).
+
+    fixed_ground: features of the HuMoR variant, each clip shifted to its own ground level
+    (:func:`add_features`; augmented copies get theirs computed from their own joints)."""
     clips = load_clips(source)
     tr, va = split_clips(clips, val_subjects)
     if augment_train:
         tr = augment(tr)
-    return [add_features(c) for c in tr if c.num_frames >= MIN_CLIP_FRAMES], \
-           [add_features(c) for c in va if c.num_frames >= MIN_CLIP_FRAMES]
+    return [add_features(c, fixed_ground) for c in tr if c.num_frames >= MIN_CLIP_FRAMES], \
+           [add_features(c, fixed_ground) for c in va if c.num_frames >= MIN_CLIP_FRAMES]
 
 
 # ---------------------------------------------------------------------------------------- windows

@@ -13,6 +13,10 @@ Metrics (all on the corpus' val split, never on augmented copies):
   per contact segment); contact self-consistency F1 (predicted vs detected from the rollout's own
   joints); |root z drift| at the end.
 The same skating numbers on the ground-truth val motion (true labels) are printed for reference.
+
+A model trained with ``--fixed-ground`` (``config.fixed_ground``) is evaluated on features computed the
+same way (val clips shifted to their ground level, absolute root height in the z slot), and its prior
+rollouts use fixed_ground=True (``sample_prior`` follows the model's config).
 """
 from __future__ import annotations
 
@@ -175,21 +179,26 @@ def plot_rollouts(r, path_dir: Path, n: int = 3, every: int = 6) -> list[str]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="gm-eval-cvae", description=__doc__.split("\n")[0])
     ap.add_argument("--data", required=True, help="corpus (gm-data build output) or BVH folder")
-    ap.add_argument("--weights", default=None, help="default: the shipped cvae/weights/cvae.pt")
+    ap.add_argument("--weights", default=None, help="default: the shipped cvae/weights/cvae.pt "
+                    "(cvae_fixed_ground.pt with --fixed-ground)")
+    ap.add_argument("--fixed-ground", action="store_true",
+                    help="without --weights: evaluate the shipped fixed_ground model (cvae_fixed_ground.pt)")
     ap.add_argument("--json", default="/tmp/gm_cvae_eval/eval.json")
     ap.add_argument("--plots", default="/tmp/gm_cvae_eval/rollouts")
     ap.add_argument("--threads", type=int, default=2)
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     t0 = time.time()
-    model = load_pretrained(a.weights)
+    model = load_pretrained(a.weights, fixed_ground=True) if a.fixed_ground else load_pretrained(a.weights)
+    fixed = bool(model.config.fixed_ground)  # features of the variant the model was trained on
     clips = D.load_clips(a.data)
     train, val = D.split_clips(clips)
-    val = [D.add_features(c) for c in val if c.num_frames >= D.MIN_CLIP_FRAMES]
+    val = [D.add_features(c, fixed) if fixed else D.add_features(c)
+           for c in val if c.num_frames >= D.MIN_CLIP_FRAMES]
     h_all = np.concatenate([pelvis_above_lowest(c.joints.numpy()) for c in train])
     h_range = (float(h_all.min()), float(h_all.max()))
     sk = SkeletonModel()
-    res = {"weights": str(a.weights or "shipped"), "val_clips": D.clip_list(val),
+    res = {"weights": str(a.weights or "shipped"), "fixed_ground": fixed, "val_clips": D.clip_list(val),
            "train_pelvis_height_range_m": h_range, "one_step": one_step(model, val, sk)}
     gt_pf, gt_ps = zip(*[skating(c.joints.numpy(), np.concatenate([c.contact[:1].numpy(), c.contact.numpy()]) > 0.5)
                          for c in val])

@@ -10,6 +10,11 @@ TF_FRACTION of training, then each sample of the batch uses its own prediction w
 rising linearly to 1 at SS_END_FRACTION, and own predictions only after that. Gradients flow through
 the chain. "Progress" is the larger of epoch/epochs and elapsed/minutes, so a --minutes budget runs
 the whole schedule.
+
+``--fixed-ground`` trains the HuMoR / thesis-chapter-3 variant (thesis table 5.1 "fixed_ground", no
+z-traversal): the z slot of the root velocity carries the absolute root height above the clip's start
+ground level (``data.add_features``), and the saved model has ``config.fixed_ground = True``, which
+``rollout`` / ``gm-eval-cvae`` / the estimator require for a rollout with ``fixed_ground=True``.
 """
 from __future__ import annotations
 
@@ -169,6 +174,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-augment", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--fixed-ground", action="store_true",
+                    help="HuMoR variant (no z-traversal): absolute root height above the clip's ground level "
+                         "in the z slot; saves config.fixed_ground=True")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
@@ -177,10 +185,14 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     t_load = time.time()
-    train, val = D.prepare(a.data, augment_train=not a.no_augment)
+    train, val = D.prepare(a.data, augment_train=not a.no_augment, fixed_ground=a.fixed_ground)
     if not val:
         raise SystemExit("no validation clips (check VAL_SUBJECTS / the corpus split)")
     info = D.describe(train, val)
+    if a.fixed_ground:
+        gz = np.array([c.meta.get("ground_z", 0.0) for c in train + val if not c.augment])
+        info["fixed_ground"] = True
+        info["ground_z_m_min_median_max"] = [float(gz.min()), float(np.median(gz)), float(gz.max())]
     (out / "data.json").write_text(json.dumps(info, indent=1))
     print(f"data: {len(train)} train clips ({info['train_frames_with_aug']} frames with augmentation), "
           f"{len(val)} val clips ({info['val_frames']} frames); loaded in {time.time() - t_load:.0f} s")
@@ -189,6 +201,8 @@ def main(argv=None) -> int:
     bpe = a.batches_per_epoch or max(1, tr_s.num_frames // (a.batch * a.window))
 
     cfg = CVAEConfig(latent=a.latent, dec_hidden=a.dec_hidden, enc_hidden=a.enc_hidden)
+    if a.fixed_ground:
+        cfg.fixed_ground = True
     model = MotionCVAE(cfg)
     model.set_normalization(*normalization_stats([c for c in train]))
     sk = SkeletonModel()
@@ -197,6 +211,9 @@ def main(argv=None) -> int:
     ck_path = out / "last.pt"
     if a.resume and ck_path.exists():
         ck = torch.load(ck_path, weights_only=False)
+        if bool(ck.get("config", {}).get("fixed_ground", False)) != bool(cfg.fixed_ground):
+            raise SystemExit(f"{ck_path} was trained with fixed_ground={ck['config'].get('fixed_ground')}; "
+                             f"resume it with the same --fixed-ground setting")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
         epoch, elapsed, history = ck["epoch"], ck["elapsed"], ck["history"]
