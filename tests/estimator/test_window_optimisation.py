@@ -159,3 +159,15 @@ def test_static_known_camera_keeps_the_given_extrinsic_and_focal(model):
     # with the camera known the world frame is the true one: no alignment needed for the root
     err = np.linalg.norm(r.root_trans.numpy() - truth["root"], axis=-1).mean()
     assert err < 0.12, err
+
+
+def test_fixed_ground_variant_runs_on_its_own_weights(scene):
+    """Table 5.1's HuMoR-ground ablation: the cVAE trained with --fixed-ground (absolute root height)."""
+    frames, deltas, truth = scene
+    cfg = EstimatorConfig.for_variant("fixed_ground", window_frames=len(frames), stride_frames=len(frames) - 1)
+    opt = WindowOptimizer(load_pretrained(fixed_ground=True), cfg)
+    state = opt.initialise(WindowObservations.stack(frames))
+    before = np.nanmean(opt.optimise(state, 0).reprojection_px.numpy())
+    after = opt.optimise(state, 30)
+    assert np.nanmean(after.reprojection_px.numpy()) < 0.6 * before
+    assert subject_position_error(after.root_trans.numpy(), truth["root"]).error_mm < 150

@@ -170,10 +170,10 @@ def encode_tracking(model: MotionCVAE, x0_features: torch.Tensor, initial: ego.I
     target instead of accumulating its error.
 
     target_features (B, T, F) egocentric features of target frames 1..T; target_root_rot (B, T, 3, 3),
-    target_root_trans (B, T, 3) their absolute root poses; x0/initial as for :func:`rollout`.
+    target_root_trans (B, T, 3) their absolute root poses; x0/initial as for :func:`rollout`. For a
+    fixed_ground model the height is tracked absolutely (its z slot) and only x, y are steered.
     """
-    if model.config.fixed_ground:
-        raise ValueError("encode_tracking is written for the z-traversal features")
+    fixed = bool(model.config.fixed_ground)
     S = ego.FEATURE_SLICES
     fps = model.config.fps
     x = x0_features
@@ -185,13 +185,20 @@ def encode_tracking(model: MotionCVAE, x0_features: torch.Tensor, initial: ego.I
         tgt = target_features[:, t].clone()
         dphi = ego._wrap(h_tgt[:, t] - heading) * fps
         tgt[:, S["dphi"]] = dphi[:, None]
-        tgt[:, S["trans_vel"]] = ego._rotate_z(-heading, target_root_trans[:, t] - root) * fps
+        vel = ego._rotate_z(-heading, target_root_trans[:, t] - root) * fps
+        if fixed:  # HuMoR ground: the z slot is the absolute root height, not a velocity
+            vel = torch.cat([vel[:, :2], target_root_trans[:, t, 2:3]], -1)
+        tgt[:, S["trans_vel"]] = vel
         mu, _ = model.posterior(x, tgt)
         zs.append(mu)
         x, _, _ = model.decode(x, mu)
         # integrate the decoded step exactly as Phi' does
-        step = ego._rotate_z(heading, x[:, S["trans_vel"]]) / fps
-        root = root + step
+        dec = x[:, S["trans_vel"]]
+        if fixed:
+            step = ego._rotate_z(heading, torch.cat([dec[:, :2], torch.zeros_like(dec[:, 2:])], -1)) / fps
+            root = torch.cat([(root + step)[:, :2], dec[:, 2:3]], -1)
+        else:
+            root = root + ego._rotate_z(heading, dec) / fps
         heading = heading + x[:, S["dphi"]][:, 0] / fps
     return torch.stack(zs, 1)
 
