@@ -121,3 +121,24 @@ def test_an_unknown_mode_is_a_one_line_error(tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     assert r.stderr.strip().startswith("gm-estimator: error:") and "static_unknown" in r.stderr
+
+
+def test_estimator_and_odometry_never_subscribe_to_ground_truth(tmp_path):
+    """Honesty rule of issue 8: only the simulated detector and the evaluator read /gt/ topics."""
+    est = start_node("gm_estimator.estimator.node", {**FAST, "known_intrinsics": False}, log_path=tmp_path / "e.log")
+    odo = start_node("gm_odometry.node", {}, log_path=tmp_path / "o.log")
+    try:
+        with SpinningNode("test_gt_watch") as sn:
+            def subs(name):
+                try:
+                    return [t for t, _ in sn.node.get_subscriber_names_and_types_by_node(name, "/")]
+                except Exception:
+                    return []
+            assert wait_for(lambda: subs("gm_estimator") and subs("gm_odometry"), 60)
+            time.sleep(1.0)
+            topics = subs("gm_estimator") + subs("gm_odometry")
+    finally:
+        stop(est)
+        stop(odo)
+    assert "/detections/keypoints2d" in topics and "/odometry/focal" in topics
+    assert not [t for t in topics if t.startswith("/gt/") or t == "/camera/camera_info"], topics
