@@ -60,7 +60,7 @@ def score_odometry(bag: Path) -> dict:
 
 def run_variant(out: Path, bag: Path, variant: str, sets: list[str]) -> dict:
     est = out / "runs" / f"{bag.name}.{variant}"
-    js = est.with_suffix(".json")
+    js = est.parent / (est.name + ".json")
     if not js.exists():
         subprocess.run(["rm", "-rf", str(est)])
         args = [str(BIN / "gm-estimate"), "--bag", str(bag), "--detections", str(bag.with_name(bag.name + ".run")),
