@@ -316,6 +316,7 @@ class CameraSim(Node):
     def close(self):
         self._stop.set()
         self._thread.join(2.0)
+        self.diag.publish()  # the final counts (the periodic ones may be up to a period old)
         self.get_logger().info(f"camera sim: published {self.published} frames")
 
 
