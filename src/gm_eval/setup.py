@@ -31,6 +31,8 @@ setup(
             'gm-report = gm_eval.report:main',
             'gm-export = gm_eval.export:main',
             'gm-estimate = gm_eval.offline:main',
+            'gm-live = gm_eval.live:main',
+            'gm-camera-sim = gm_eval.camera_sim:main',
         ],
     },
 )

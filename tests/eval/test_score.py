@@ -164,3 +164,21 @@ def test_bad_inputs_exit_2_with_one_line(tmp_path, scene, gt_bag, case):
     err = proc.stderr.strip()
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
     assert err.startswith("gm-score: error:") and needle in err, err
+
+
+def test_frames_published_without_a_body_are_not_scored_at_the_origin(scene):
+    """A GlobalEstimate with empty joints (no person, no estimate) must not enter the subject error as (0, 0, 0)."""
+    from types import SimpleNamespace as NS
+    joints, rots, centres = scene
+    col = score.RunCollector("s")
+    pose = lambda p: NS(position=NS(x=float(p[0]), y=float(p[1]), z=float(p[2])))  # noqa: E731
+    for k in range(len(joints)):
+        body = k != 3
+        col.add_estimate(NS(frame_index=k, final=True, window_id=1, iteration=0, variant="complete", detector="d",
+                            person_detected=body, joints=joints[k].ravel().tolist() if body else [],
+                            root_pose=pose(joints[k, 0] if body else np.zeros(3)), camera_pose=pose(centres[k]),
+                            vfov_deg=float("nan"), focal_px=float("nan"), image_height=0))
+    est = col.estimate()
+    assert np.isnan(est.root[3]).all()
+    r = score.score_run(fx.arrays_gt(*scene), est)
+    assert r.subject_mean_position_error_mm < 1e-6 and r.subject.frames_dropped == 1

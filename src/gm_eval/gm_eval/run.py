@@ -2,6 +2,8 @@
 
     gm-run --bag IN --out OUT [--variant complete] [--detector auto|simulated|blazepose] [--set PARAM=VALUE]
 
+Unless ROS_DOMAIN_ID is set, the run uses a private DDS domain (1..100, from the process id).
+
 Starts (as child processes, through gm-graph's runner) a recorder for the outputs, the detector
 (the simulated one for PFST-style bags that carry /gt/body -- it says so in its output's `detector`
 field -- or BlazePose for camera bags), the odometry node (variants that use it), the estimator
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import threading
 import time
@@ -52,6 +55,7 @@ PACE_MARGIN = 8     # frames beyond one estimator window (+ stride) the player m
 ODOMETRY_QUEUE_DEPTH = 400  # images the odometry may queue (the player never runs further ahead)
 SETTLE_STALL_S = 90.0  # give up waiting for the estimator when no final estimate arrived for this long
 SETTLE_TIMEOUT_S = 7200.0
+PRIVATE_DOMAIN_FIRST, PRIVATE_DOMAIN_COUNT = 1, 100  # ROS_DOMAIN_ID 1..100 (the portable range)
 MODEL_NAMES = {0: "invalid", 1: "fundamental", 2: "homography", 3: "static"}
 
 
@@ -284,6 +288,10 @@ def main(argv=None) -> int:
     ap.add_argument("--log-dir", help="node logs (default: OUT.logs)")
     ap.add_argument("--json", help="also write the summary here")
     args = ap.parse_args(argv)
+    if "ROS_DOMAIN_ID" not in os.environ:
+        # A private DDS domain per run: two graphs on one machine (or a live camera in domain 0) must
+        # not exchange images or estimates. An explicit ROS_DOMAIN_ID is respected.
+        os.environ["ROS_DOMAIN_ID"] = str(PRIVATE_DOMAIN_FIRST + os.getpid() % PRIVATE_DOMAIN_COUNT)
     monitor = None
     try:
         if Path(args.out).exists():

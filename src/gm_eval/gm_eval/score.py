@@ -366,7 +366,9 @@ class RunCollector:
         old = self._est.get(k)
         if old is not None and old[0] > key:
             return
-        row = (_vec(msg.root_pose.position), _joints(msg.joints), _vec(msg.camera_pose.position),
+        has_body = len(msg.joints) > 0  # a frame published without a body has no root either
+        root = _vec(msg.root_pose.position) if has_body else np.full(3, np.nan)
+        row = (root, _joints(msg.joints), _vec(msg.camera_pose.position),
                _estimate_vfov(msg), str(msg.variant), str(msg.detector), bool(msg.person_detected))
         self._est[k] = (key, row)
 

@@ -1,0 +1,359 @@
+"""`gm-live`: run detector, odometry and estimator on a live camera stream.
+
+    gm-live [--image-topic /camera/image_raw] [--compressed] [--camera-info-topic TOPIC]
+            [--detector blazepose|simulated] [--camera-sim BAG [--loop] [--sim-output raw|compressed]]
+            [--variant complete] [--record OUT] [--duration S] [--set NODE.PARAM=VALUE] [--log-dir DIR]
+            [--dump-graph FILE] [--monitor]
+
+The graph (child processes, gm-graph's runner; Ctrl-C stops the nodes in reverse order):
+  gm_camera_sim (only with --camera-sim: a bag played as a 30 Hz camera, see gm_eval.camera_sim),
+  the detector (BlazePose in live mode: newest frame only, stale frames dropped; or, with
+  --detector simulated and a camera sim with ground truth, the simulated detector),
+  gm_odometry (best-effort images, a queue of LIVE_IMAGE_QUEUE frames: it processes the newest it can),
+  gm_estimator with the live settings below, and with --record a recorder of the outputs.
+Every node counts frames by the epoch frame index round(stamp * 30), so indices agree across
+nodes, late starters and restarts (docs/CONVENTIONS.md: frame_index first, stamp second).
+
+Live estimator settings (LIVE_ESTIMATOR; each can be changed with --set gm_estimator.PARAM=VALUE):
+windows of 24 frames with stride 16 and 8 + 2 iterations (one odometry round trip) instead of
+45 / 30 and 60 + 3 x 20, a provisional per-frame estimate on arrival (non-final, window_id 0),
+non-final estimates after each window's first pass, frames older than 1 s dropped when the
+optimisation is behind (counted), gaps of up to 4 frames filled, longer ones restart the chain.
+What they cost in accuracy is measured in the issue-10 report (bench/soak/README.md).
+
+--monitor prints, every STATUS_PERIOD_S, the latency from image stamp to the first estimate of
+each frame and the estimator's counters (LatencyMonitor: also used by tests and the soak bench).
+`--dump-graph FILE` writes the graph as gm-graph YAML (run it later with `gm-graph FILE`).
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import yaml
+
+from gm_eval.graph import GraphError, GraphRunner, GraphSpec, NodeSpec, load_graph
+
+DETECTORS = ("blazepose", "simulated")
+ESTIMATE_TOPIC = "/estimator/global"
+DIAGNOSTICS_TOPIC = "/diagnostics"
+FPS = 30.0
+LIVE_IMAGE_QUEUE = 2
+STATUS_PERIOD_S = 5.0
+POLL_S = 0.2
+LIVE_ESTIMATOR = {
+    "window_frames": 24, "stride_frames": 16, "iterations": 8, "refine_iterations": 2, "max_refinements": 1,
+    "odometry_timeout_s": 1.0, "delta_wait_s": 0.3, "flush_idle_s": 1.0, "shutdown_timeout_s": 30.0,
+    "provisional_estimates": True, "first_pass_estimates": True, "max_lag_s": 1.0, "max_gap_frames": 4,
+}
+RECORDED = {
+    ESTIMATE_TOPIC: "gm_msgs/msg/GlobalEstimate",
+    "/detections/keypoints2d": "gm_msgs/msg/Keypoints2D",
+    "/odometry/delta": "gm_msgs/msg/CameraDelta",
+    DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
+}
+RECORDED_GT = {
+    "/gt/body": "gm_msgs/msg/GroundTruthBody",
+    "/gt/camera_pose": "geometry_msgs/msg/PoseStamped",
+    "/camera/camera_info": "sensor_msgs/msg/CameraInfo",
+}
+
+
+class LiveError(RuntimeError):
+    pass
+
+
+def build_live_graph(*, image_topic: str = "/camera/image_raw", compressed: bool = False,
+                     camera_info_topic: str = "", detector: str = "blazepose", camera_sim: str | None = None,
+                     loop: bool = False, sim_output: str = "raw", variant: str = "complete",
+                     record: str | None = None, use_odometry: bool = True, estimator_params: dict | None = None,
+                     sim_params: dict | None = None) -> GraphSpec:
+    """The live graph as a GraphSpec (see the module docstring)."""
+    if detector not in DETECTORS:
+        raise LiveError(f"unknown detector {detector!r} (one of {', '.join(DETECTORS)})")
+    if detector == "simulated" and not camera_sim:
+        raise LiveError("--detector simulated reads ground truth: it needs --camera-sim BAG (a PFST-style bag)")
+    nodes: list[NodeSpec] = []
+    if camera_sim:
+        compressed = sim_output == "compressed"
+        image_topic = "/camera/image/compressed" if compressed else "/camera/image_raw"
+    raw_topic, cmp_topic = ("", image_topic) if compressed else (image_topic, "")
+    if record:
+        rec = dict(RECORDED)
+        if detector == "simulated":
+            rec.update(RECORDED_GT)
+        if not use_odometry:
+            rec.pop("/odometry/delta")
+        nodes.append(NodeSpec("gm_recorder", "gm_eval.recorder", {
+            "bag": record, "topics": list(rec), "types": [f"{t}={m}" for t, m in rec.items()]}))
+    if detector == "simulated":
+        nodes.append(NodeSpec("simulated_detector", "gm_detect.simulated_detector_node", {}))
+    else:
+        nodes.append(NodeSpec("pose_detector", "gm_detect.pose_detector_node", {
+            "mode": "live", "image_topic": raw_topic, "compressed_topic": cmp_topic,
+            "frame_index_source": "epoch", "nominal_fps": FPS}))
+    if use_odometry:
+        nodes.append(NodeSpec("gm_odometry", "gm_odometry.node", {
+            "image_topic": raw_topic or "/camera/image_unused", "compressed_topic": cmp_topic,
+            "frame_index_source": "epoch", "nominal_fps": FPS, "image_reliability": "best_effort",
+            "image_queue_depth": LIVE_IMAGE_QUEUE}))
+    est = {"variant": variant, **LIVE_ESTIMATOR, **(estimator_params or {})}
+    nodes.append(NodeSpec("gm_estimator", "gm_estimator.estimator.node", est))
+    if camera_sim:
+        sim = {"bag": camera_sim, "fps": FPS, "loop": bool(loop), "output": sim_output,
+               "ground_truth": detector == "simulated", "start_delay_s": 1.0, "wait_for_subscribers_s": 120.0,
+               "wait_for_publishers": [ESTIMATE_TOPIC],
+               **(sim_params or {})}
+        if camera_info_topic:
+            sim["camera_info_topic"] = camera_info_topic
+        nodes.append(NodeSpec("gm_camera_sim", "gm_eval.camera_sim", sim))
+    exit_when = ["gm_camera_sim"] if camera_sim and (not loop or (sim_params or {}).get("max_frames")) else []
+    return GraphSpec(nodes, exit_when=exit_when, stop_delay_s=LIVE_ESTIMATOR["flush_idle_s"] + 2.0)
+
+
+BENCH_DOMAIN_BASE = 200
+BENCH_DOMAINS = 30
+
+
+def isolate_domain() -> int:
+    """Give a benchmark run its own DDS domain (ROS_DOMAIN_ID = 200 + pid % 30) unless one is set, so its
+    camera stream and estimates neither reach nor receive other graphs on the machine (children inherit it)."""
+    import os
+
+    if not os.environ.get("ROS_DOMAIN_ID"):
+        os.environ["ROS_DOMAIN_ID"] = str(BENCH_DOMAIN_BASE + os.getpid() % BENCH_DOMAINS)
+    return int(os.environ["ROS_DOMAIN_ID"])
+
+
+def graph_yaml(spec: GraphSpec) -> str:
+    return yaml.safe_dump({"nodes": {n.name: {"module": n.module, "params": n.params} for n in spec.nodes},
+                           "exit_when": spec.exit_when, "stop_delay_s": spec.stop_delay_s}, sort_keys=False)
+
+
+# ---------------------------------------------------------------------------------------------- monitor
+
+@dataclass
+class FrameTimes:
+    """Wall-clock arrival times (ns) of the estimates of one frame; 0 = none yet."""
+
+    stamp_ns: int
+    first_ns: int = 0          # any GlobalEstimate
+    first_body_ns: int = 0     # the first one with a body
+    first_window_ns: int = 0   # the first from an optimised window (window_id > 0)
+    final_ns: int = 0
+    final_has_body: bool = False
+
+
+@dataclass
+class LatencyMonitor:
+    """A small rclpy node in its own context (spun in a thread) that timestamps every GlobalEstimate
+    on arrival and keeps the latest DiagnosticStatus of each node. Latency = arrival wall time -
+    header stamp (the camera's capture time), so it includes detection, odometry and estimation."""
+
+    estimate_topic: str = ESTIMATE_TOPIC
+    frames: dict = field(default_factory=dict)
+    diagnostics: dict = field(default_factory=dict)
+    messages: int = 0
+
+    def __post_init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from gm_msgs.msg import GlobalEstimate
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        self._lock = threading.Lock()
+        self._ctx = rclpy.Context()
+        rclpy.init(context=self._ctx, args=[])
+        self.node = rclpy.create_node("gm_latency_monitor", context=self._ctx)
+        self.node.create_subscription(GlobalEstimate, self.estimate_topic, self._on_estimate,
+                                      QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        self.node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diag, 50)
+        self._ex = SingleThreadedExecutor(context=self._ctx)
+        self._ex.add_node(self.node)
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, name="gm_latency_monitor", daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop and self._ctx.ok():
+            self._ex.spin_once(timeout_sec=0.1)
+
+    def _on_estimate(self, msg):
+        now = time.time_ns()
+        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        k = int(msg.frame_index)
+        with self._lock:
+            self.messages += 1
+            ft = self.frames.get(k)
+            if ft is None:
+                ft = self.frames[k] = FrameTimes(stamp)
+            if not ft.first_ns:
+                ft.first_ns = now
+            body = len(msg.joints) > 0
+            if body and not ft.first_body_ns:
+                ft.first_body_ns = now
+            if msg.window_id > 0 and not ft.first_window_ns:
+                ft.first_window_ns = now
+            if msg.final and not ft.final_ns:
+                ft.final_ns, ft.final_has_body = now, body
+
+    def _on_diag(self, msg):
+        from gm_estimator.diagnostics import level_int, status_values
+
+        with self._lock:
+            for st in msg.status:
+                self.diagnostics[st.name] = {"level": level_int(st.level), "message": st.message,
+                                             **status_values(st)}
+
+    def latencies_s(self, kind: str = "first", since_ns: int = 0) -> np.ndarray:
+        """Latencies (s) of frames stamped at or after ``since_ns``; kind: first, first_body, first_window, final."""
+        attr = {"first": "first_ns", "first_body": "first_body_ns", "first_window": "first_window_ns",
+                "final": "final_ns"}[kind]
+        with self._lock:
+            vals = [(getattr(f, attr) - f.stamp_ns) / 1e9 for f in self.frames.values()
+                    if getattr(f, attr) and f.stamp_ns >= since_ns]
+        return np.asarray(vals, dtype=float)
+
+    def summary(self, since_ns: int = 0) -> dict:
+        out = {}
+        with self._lock:
+            n = sum(1 for f in self.frames.values() if f.stamp_ns >= since_ns)
+            finals = sum(1 for f in self.frames.values() if f.stamp_ns >= since_ns and f.final_ns)
+        out["frames_with_estimate"] = n
+        out["frames_with_final"] = finals
+        for kind in ("first", "first_body", "first_window", "final"):
+            lat = self.latencies_s(kind, since_ns)
+            out[kind] = percentiles(lat)
+        return out
+
+    def close(self):
+        self._stop = True
+        self._thread.join(2.0)
+        self.node.destroy_node()
+        self._ctx.try_shutdown()
+
+
+def percentiles(values) -> dict:
+    v = np.asarray(values, dtype=float)
+    if not len(v):
+        return {"n": 0, "p50": None, "p95": None, "p99": None, "max": None}
+    p = np.percentile(v, [50, 95, 99])
+    return {"n": int(len(v)), "p50": round(float(p[0]), 3), "p95": round(float(p[1]), 3),
+            "p99": round(float(p[2]), 3), "max": round(float(v.max()), 3)}
+
+
+def monitor_line(mon: LatencyMonitor, since_ns: int = 0) -> str:
+    s = mon.summary(since_ns)
+    f, w = s["first"], s["final"]
+    est = mon.diagnostics.get("gm_estimator", {})
+    fmt = lambda d: "-" if d["n"] == 0 else f"p50 {d['p50']:.2f} p95 {d['p95']:.2f} s"  # noqa: E731
+    return (f"gm-live: {s['frames_with_estimate']} frames estimated ({s['frames_with_final']} final); "
+            f"first estimate {fmt(f)}; final {fmt(w)}; estimator dropped "
+            f"{est.get('degraded.dropped_behind', 0)}, odometry {est.get('odometry', '?')}")
+
+
+# ---------------------------------------------------------------------------------------------- running
+
+def run_graph(spec: GraphSpec, *, duration_s: float = 0.0, log_dir: str | None = None, grace_s: float = 15.0,
+              on_poll=None, poll_s: float = POLL_S) -> int:
+    """Run a graph until Ctrl-C/SIGTERM, ``duration_s`` (0 = no limit), or its exit_when nodes exit.
+    ``on_poll(runner)`` is called every ``poll_s`` (monitoring). Returns gm-graph's exit code."""
+    runner = GraphRunner(spec, log_dir=log_dir, grace_s=grace_s)
+
+    def _on_signal(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGINT, _on_signal), signal.signal(signal.SIGTERM, _on_signal)
+    t0 = time.monotonic()
+    try:
+        runner.start()
+        while True:
+            if duration_s and time.monotonic() - t0 >= duration_s:
+                break
+            if spec.exit_when and runner._all_exited(spec.exit_when):
+                time.sleep(spec.stop_delay_s)
+                break
+            if runner._all_exited(runner.procs):
+                break
+            if on_poll is not None:
+                on_poll(runner)
+            time.sleep(poll_s)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        runner.stop()
+        signal.signal(signal.SIGINT, old[0])
+        signal.signal(signal.SIGTERM, old[1])
+    bad = {n: p.returncode for n, p in runner.procs.items() if p.returncode not in (0, -signal.SIGINT, 130)}
+    for n, c in bad.items():
+        print(f"gm-live: node {n} exited with code {c}", file=sys.stderr)
+    return 1 if bad else 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="gm-live", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--image-topic", default="/camera/image_raw", help="camera image topic (sensor_msgs/Image)")
+    ap.add_argument("--compressed", action="store_true", help="the image topic is sensor_msgs/CompressedImage")
+    ap.add_argument("--camera-info-topic", default="", help="CameraInfo topic of the camera sim (simulated "
+                    "detector); the estimator estimates the focal length and does not read it")
+    ap.add_argument("--detector", choices=DETECTORS, default="blazepose")
+    ap.add_argument("--camera-sim", metavar="BAG", help="also start gm-camera-sim playing BAG as the camera")
+    ap.add_argument("--loop", action="store_true", help="with --camera-sim: play the bag again and again")
+    ap.add_argument("--sim-output", choices=("raw", "compressed"), default="raw",
+                    help="with --camera-sim: publish sensor_msgs/Image (raw) or the bag's JPEGs")
+    ap.add_argument("--variant", default="complete", help="estimator variant (default complete)")
+    ap.add_argument("--no-odometry", action="store_true", help="run without the odometry node (cVAE only)")
+    ap.add_argument("--record", metavar="OUT", help="record the outputs (and diagnostics) to this bag")
+    ap.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = Ctrl-C)")
+    ap.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="override a node parameter (repeatable), e.g. gm_estimator.window_frames=30")
+    ap.add_argument("--log-dir", help="write each node's output to LOG_DIR/NAME.log")
+    ap.add_argument("--dump-graph", metavar="FILE", help="write the graph as gm-graph YAML and exit")
+    ap.add_argument("--monitor", action="store_true", help="print latency and drop figures every few seconds")
+    args = ap.parse_args(argv)
+    try:
+        spec = build_live_graph(image_topic=args.image_topic, compressed=args.compressed,
+                                camera_info_topic=args.camera_info_topic, detector=args.detector,
+                                camera_sim=args.camera_sim, loop=args.loop, sim_output=args.sim_output,
+                                variant=args.variant, record=args.record, use_odometry=not args.no_odometry)
+        data = yaml.safe_load(graph_yaml(spec))
+        spec = load_graph(data, args.set)
+        if args.dump_graph:
+            with open(args.dump_graph, "w") as f:
+                f.write(graph_yaml(spec))
+            return 0
+        if args.camera_sim:
+            from gm_detect.bag import BagError, BagReader
+
+            try:
+                BagReader(args.camera_sim).close()
+            except BagError as exc:
+                raise LiveError(str(exc)) from None
+    except (LiveError, GraphError) as exc:
+        print(f"gm-live: error: {exc}", file=sys.stderr)
+        return 2
+    mon = LatencyMonitor() if args.monitor else None
+    last = [time.monotonic()]
+
+    def poll(_runner):
+        if mon is not None and time.monotonic() - last[0] >= STATUS_PERIOD_S:
+            last[0] = time.monotonic()
+            print(monitor_line(mon), flush=True)
+
+    try:
+        return run_graph(spec, duration_s=args.duration, log_dir=args.log_dir, on_poll=poll)
+    finally:
+        if mon is not None:
+            print(monitor_line(mon), flush=True)
+            mon.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
