@@ -102,3 +102,18 @@ def test_rerun_unknown_pair_is_invalid_and_release(translation):
     assert vo2.cached_pairs() == [(0, 1), (1, 2)]
     vo2.release([0, 1])
     assert vo2.cached_pairs() == [(1, 2)]
+
+
+def test_frames_behind_the_estimators_window_are_evicted():
+    """Issue 6: matches are cached for biased re-runs and evicted once a window is final (the odometry
+    node calls release_before(first frame of the latest bias target))."""
+    imgs, poses = S.translation_sequence(6, F)
+    vo, _ = _run(imgs)
+    assert (0, 1) in set(vo.cached_pairs()) and (4, 5) in set(vo.cached_pairs())
+    released = vo.release_before(3)
+    assert released >= 3
+    pairs = set(vo.cached_pairs())
+    assert all(a >= 3 for a, _ in pairs) and (3, 4) in pairs and (4, 5) in pairs
+    again = vo.rerun_biased([1, 2], poses[1:3], 1.0)  # evicted: answered, but invalid
+    assert len(again) == 1 and not again[0].valid
+    assert vo.rerun_biased([3, 4, 5], poses[3:6], 1.0)[0].valid  # the current window still works
