@@ -23,6 +23,8 @@ from .eight_point import intrinsics
 from .features import DEFAULT_CACHE_PAIRS, FeatureExtractor, FeatureParams, Features, LRUCache, Matches
 from .model_selection import (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY, MODEL_NAMES, MODEL_NONE, MODEL_STATIC,
                               PairClassification, SelectionParams, classify_pair, model_seed)
+from gm_estimator.geometry import focal_from_vfov  # noqa: F401 (re-exported for callers)
+
 from .self_calibration import FocalEstimate, SelfCalibParams, design_conditioning
 from .self_calibration import estimate_focal as _focal_from_fundamentals
 
@@ -36,11 +38,6 @@ DEFAULT_CACHE_FUNDAMENTALS = 4000
 DEFAULT_FOCAL_SPANS = (8, 16)
 #: Default stride between the later frames of consecutive self-calibration pairs.
 DEFAULT_FOCAL_STRIDE = 2
-
-
-def focal_from_vfov(vfov_deg: float, image_height: int) -> float:
-    """f_px = H / (2 tan(vfov / 2)) (square pixels; CONVENTIONS.md)."""
-    return image_height / (2.0 * math.tan(math.radians(vfov_deg) / 2.0))
 
 
 def delta_from_poses(T_wa: np.ndarray, T_wb: np.ndarray):

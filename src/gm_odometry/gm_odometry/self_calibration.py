@@ -74,6 +74,8 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
+from gm_estimator.geometry import focal_from_vfov, vfov_from_focal  # noqa: F401 (re-exported)
+
 #: Default focal search range as vertical FoV in degrees (wide angle .. telephoto).
 DEFAULT_VFOV_RANGE_DEG = (20.0, 150.0)
 #: Default number of log-spaced grid points of the coarse search (neighbours 1.3 % apart over 20-150 deg).
@@ -101,16 +103,6 @@ DEFAULT_MIN_CONDITIONING = 3.0
 #: 16 / 84 percentiles: +-1 sigma of a normal distribution.
 _SIGMA_PERCENTILES = (15.865, 84.135)
 _INV_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
-
-
-def focal_from_vfov(vfov_deg: float, image_height: int) -> float:
-    """f_px = H / (2 tan(vfov / 2)) (square pixels; CONVENTIONS.md)."""
-    return image_height / (2.0 * math.tan(math.radians(vfov_deg) / 2.0))
-
-
-def vfov_from_focal(focal_px: float, image_height: int) -> float:
-    """Vertical FoV in degrees of focal_px (px) for an image image_height px high."""
-    return math.degrees(2.0 * math.atan(image_height / (2.0 * focal_px)))
 
 
 @dataclass
