@@ -72,6 +72,9 @@ def run_node(make_node: Callable[[], Node], args=None, on_shutdown: Callable[[No
         raise _Terminated()
 
     previous = signal.signal(signal.SIGTERM, _term)
+    # A process started in the background by a non-interactive shell inherits SIGINT *ignored*, and
+    # Python then installs no KeyboardInterrupt handler: gm-graph's and the tests' SIGINT would be lost.
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     node = None
     code = 0
     try:
@@ -88,6 +91,7 @@ def run_node(make_node: Callable[[], Node], args=None, on_shutdown: Callable[[No
         code = int(exc.code or 0)
     finally:
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
         if node is not None:
             try:
                 if on_shutdown is not None:
