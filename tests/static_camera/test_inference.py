@@ -2,14 +2,15 @@
 import numpy as np
 import pytest
 
-from gm_estimator.static_camera import (DEFAULT_WEIGHTS, NoDetectionsError, load_static_camera_regressor, predict)
+from gm_estimator.static_camera import DEFAULT_WEIGHTS, NoDetectionsError, load_static_camera_regressor, predict
 from gm_estimator.static_camera.data import ClipCycle, synthesize_sequence
 from gm_estimator.static_camera.view import rotation_from_view
 
 MAX_WEIGHTS_BYTES = 10 * 2 ** 20
 LOOSE_FOV_DEG = 10.0
-"""An untrained model is off by tens of degrees (it predicts the training mean, ~30 deg from the extremes)."""
-HELD_OUT_SEQUENCES = 3
+"""Measured on these 4 sequences: the shipped model 6.1 deg mean; the same network untrained (but with
+the trained output statistics, i.e. predicting about the training mean) 20.9 deg."""
+HELD_OUT_SEQUENCES = 4
 
 
 @pytest.fixture(scope="module")

@@ -40,7 +40,7 @@ from ..body.keypoints import blazepose_from_skeleton
 from ..body.skeleton import DEFAULT_HEIGHT_M, SkeletonModel
 from ..body.topology import NUM_BLAZEPOSE, NUM_JOINTS
 from ..geometry import intrinsics
-from .view import camera_pose, focal_px_from_fov, fov_from_focal_px, rotation_from_view
+from .view import camera_pose, focal_px_from_fov, fov_from_focal_px
 
 FPS = 30.0
 BETA_CLIP = 2.5

@@ -99,15 +99,16 @@ def main(argv=None) -> int:
                                                           "the training mix of square, portrait, landscape")
     ap.add_argument("--seed", type=int, default=EVAL_SEED)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--quiet", action="store_true", help="no progress bars")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     ranges = CameraRanges(image_sizes=((1000, 1000),)) if a.square else CameraRanges()
     t0 = time.time()
     data = {"held-out subjects 07+36": make_sequences(load_motion_clips(a.data, "val"), a.sequences, a.seed,
-                                                      ranges=ranges, progress=True)}
+                                                      ranges=ranges, progress=not a.quiet)}
     if a.train_sequences > 0:
         data["training subjects"] = make_sequences(load_motion_clips(a.data, "train"), a.train_sequences,
-                                                   a.seed + 1, ranges=ranges, progress=True)
+                                                   a.seed + 1, ranges=ranges, progress=not a.quiet)
     print(f"synthesised {sum(len(v) for v in data.values())} sequences in {time.time() - t0:.0f} s")
     models = {}
     for path in (a.weights, a.only_fc_weights):

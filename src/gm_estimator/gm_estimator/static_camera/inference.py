@@ -19,7 +19,7 @@ import torch
 from ..body.topology import NUM_BLAZEPOSE, NUM_JOINTS
 from ..geometry import intrinsics
 from .data import normalise_keypoints
-from .model import RAW_VIEW, SL_POSE, SL_ROOT, StaticCameraNet, decode, frame_features
+from .model import RAW_VIEW, SL_POSE, SL_ROOT, VFOV_CLAMP_DEG, StaticCameraNet, decode, frame_features
 from .view import camera_pose, focal_px_from_fov, fov_from_focal_px
 
 WEIGHTS_DIR = Path(__file__).with_name("weights")
@@ -127,6 +127,7 @@ def predict(model: StaticCameraNet, keypoints_px: np.ndarray, confidence: np.nda
     view = out[:, RAW_VIEW].copy()
     view[~valid] = np.nan
     agg = np.nanmedian(view, axis=0)
+    agg[3] = np.clip(agg[3], *VFOV_CLAMP_DEG)  # the range decode() works in
     pitch, roll, height, vfov = (float(v) for v in agg)
     g = decode(torch.as_tensor(out), torch.as_tensor(agg)).numpy()  # every frame with the sequence's view
     rel = g[:, SL_POSE].reshape(T, NUM_JOINTS, 3)

@@ -123,19 +123,20 @@ def plot_curves(history: list[dict], path: Path, title: str) -> None:
     import matplotlib.pyplot as plt
     if not history:
         return
-    x = [h["elapsed_s"] / 60.0 for h in history]
+    x = [h["cpu_s"] / 60.0 for h in history]  # single-core time (one thread), fair on a shared machine
+    xlabel = "training CPU minutes (1 thread)"
     v = [h["val"] for h in history]
     fig, ax = plt.subplots(1, 3, figsize=(15, 4))
     ax[0].semilogy(x, [h["train"]["loss"] for h in history], label="train loss (windows)")
     ax[0].semilogy(x, [r["val_loss"] for r in v], "--", label="val loss (one shot, held-out subjects)")
-    ax[0].set_title(title); ax[0].set_xlabel("training minutes"); ax[0].legend()
+    ax[0].set_title(title); ax[0].set_xlabel(xlabel); ax[0].legend()
     ax[1].plot(x, [r["translation_mm"] for r in v], label="translation (mm)")
     ax[1].plot(x, [r["mpjpe_mm"] for r in v], label="MPJPE (mm)")
     ax[1].plot(x, [r["camera_height_mm"] for r in v], label="camera height (mm)")
-    ax[1].set_xlabel("training minutes"); ax[1].set_ylim(bottom=0); ax[1].legend(); ax[1].set_title("val errors")
+    ax[1].set_xlabel(xlabel); ax[1].set_ylim(bottom=0); ax[1].legend(); ax[1].set_title("val errors")
     for k, lab in (("fov_deg", "FoV"), ("pitch_deg", "pitch"), ("roll_deg", "roll")):
         ax[2].plot(x, [r[k] for r in v], label=f"{lab} (deg)")
-    ax[2].set_xlabel("training minutes"); ax[2].set_ylim(bottom=0); ax[2].legend(); ax[2].set_title("val camera errors")
+    ax[2].set_xlabel(xlabel); ax[2].set_ylim(bottom=0); ax[2].legend(); ax[2].set_title("val camera errors")
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
