@@ -51,14 +51,6 @@ def scene(n=T):
     return joints, rots, centres
 
 
-def _pose(R, t):
-    q = matrix_to_quat(R)
-    P, Q = bag.msg_class("geometry_msgs/msg/Pose"), bag.msg_class("geometry_msgs/msg/Quaternion")
-    Pt = bag.msg_class("geometry_msgs/msg/Point")
-    return P(position=Pt(x=float(t[0]), y=float(t[1]), z=float(t[2])),
-             orientation=Q(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])))
-
-
 def gt_messages(joints, rots, centres, vfov_deg=VFOV_DEG):
     """[(topic, stamp ns, rosbags message)] of a PFST-style ground truth, frame by frame."""
     from gm_eval.synth_cli import camera_info_msg
@@ -71,10 +63,10 @@ def gt_messages(joints, rots, centres, vfov_deg=VFOV_DEG):
         s = stamp(k)
         out.append((score.GT_BODY_TOPIC, s, Body(
             header=bag.header(s, "world"), frame_index=k, joint_names=list(JOINT_NAMES),
-            joints=joints[k].reshape(-1).astype(np.float32), root_pose=_pose(np.eye(3), joints[k, 0]),
+            joints=joints[k].reshape(-1).astype(np.float32), root_pose=bag.pose(np.eye(3), joints[k, 0]),
             beta=np.zeros(0, np.float32), height_m=1.72, foot_contact=np.array([True, True]))))
         out.append((score.GT_CAMERA_TOPIC, s, PoseStamped(header=bag.header(s, "world"),
-                                                          pose=_pose(rots[k], centres[k]))))
+                                                          pose=bag.pose(rots[k], centres[k]))))
         out.append((score.CAMERA_INFO_TOPIC, s, camera_info_msg(s, K, WIDTH, HEIGHT)))
     return out
 
@@ -88,7 +80,7 @@ def global_estimate(k, joints_k, rot_k, centre_k, vfov_deg, *, iteration=1, wind
         converged=True, final=final, person_detected=detected, mode="cvae", variant=variant,
         detector="SIMULATED:test", known_intrinsics=False, joint_names=list(JOINT_NAMES),
         joints=np.asarray(joints_k, np.float32).reshape(-1), local_rotations=np.zeros(96, np.float32),
-        beta=np.zeros(0, np.float32), root_pose=_pose(np.eye(3), joints_k[0]), camera_pose=_pose(rot_k, centre_k),
+        beta=np.zeros(0, np.float32), root_pose=bag.pose(np.eye(3), joints_k[0]), camera_pose=bag.pose(rot_k, centre_k),
         focal_px=float(focal), unit_focal=float(focal / HEIGHT), vfov_deg=float(vfov_deg),
         image_width=WIDTH, image_height=HEIGHT, foot_contact=np.zeros(2, np.float32),
         reprojection_error_px=0.5)

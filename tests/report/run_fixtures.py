@@ -93,14 +93,6 @@ def project(points, R, c, focal):
     return np.stack([focal * pc[:, 0] / pc[:, 2] + WIDTH / 2, focal * pc[:, 1] / pc[:, 2] + HEIGHT / 2], -1)
 
 
-def _pose(R, t):
-    q = matrix_to_quat(R)
-    P, Q = bag.msg_class("geometry_msgs/msg/Pose"), bag.msg_class("geometry_msgs/msg/Quaternion")
-    Pt = bag.msg_class("geometry_msgs/msg/Point")
-    return P(position=Pt(x=float(t[0]), y=float(t[1]), z=float(t[2])),
-             orientation=Q(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])))
-
-
 @dataclass
 class Expected:
     """What the selected estimate of every frame is (dense grid 0..T-1, NaN where MISSING)."""
@@ -121,14 +113,14 @@ class Expected:
 def estimate_msg(k, joints, local_rot, root, R, c, focal, *, iteration, final, detected, contact, reproj,
                  beta, empty_body=False):
     quats = matrix_to_quat(local_rot).astype(np.float32).reshape(-1)
-    root_pose = _pose(local_rot[0], root)
+    root_pose = bag.pose(local_rot[0], root)
     return bag.msg_class("gm_msgs/msg/GlobalEstimate")(
         header=bag.header(stamp(k), "world"), frame_index=k, window_id=k // 10, iteration=iteration,
         converged=final, final=final, person_detected=detected, mode="cvae", variant="complete",
         detector="SIMULATED:test", known_intrinsics=False, joint_names=list(JOINT_NAMES),
         joints=np.zeros(0, np.float32) if empty_body else joints.astype(np.float32).reshape(-1),
         local_rotations=np.zeros(0, np.float32) if empty_body else quats,
-        beta=np.asarray(beta, np.float32), root_pose=root_pose, camera_pose=_pose(R, c),
+        beta=np.asarray(beta, np.float32), root_pose=root_pose, camera_pose=bag.pose(R, c),
         focal_px=float(focal), unit_focal=float(focal / HEIGHT), vfov_deg=float(vfov_from_focal(focal, HEIGHT)),
         image_width=WIDTH, image_height=HEIGHT,
         foot_contact=np.zeros(0, np.float32) if empty_body else np.asarray(contact, np.float32),
@@ -232,9 +224,9 @@ def write_input_bag(path, scene: Scene, frames: int | None = None, with_gt: bool
                                                     data=np.frombuffer(jpg.tobytes(), np.uint8)), s)
             w.write("/camera/camera_info", camera_info_msg(s, K, WIDTH, HEIGHT), s)
             if with_gt:
-                w.write("/gt/camera_pose", PS(header=bag.header(s, "world"), pose=_pose(scene.cam_R[k], scene.cam_c[k])), s)
+                w.write("/gt/camera_pose", PS(header=bag.header(s, "world"), pose=bag.pose(scene.cam_R[k], scene.cam_c[k])), s)
                 w.write("/gt/body", Body(header=bag.header(s, "world"), frame_index=k, joint_names=list(JOINT_NAMES),
                                          joints=scene.joints[k].astype(np.float32).reshape(-1),
-                                         root_pose=_pose(scene.local_rot[k, 0], scene.root[k]),
+                                         root_pose=bag.pose(scene.local_rot[k, 0], scene.root[k]),
                                          beta=np.asarray(scene.beta, np.float32), height_m=1.72,
                                          foot_contact=scene.contact[k] > 0.5), s)

@@ -273,6 +273,17 @@ def header(stamp_ns: int, frame_id: str):
     return msg_class("std_msgs/msg/Header")(stamp=stamp_from_ns(stamp_ns), frame_id=frame_id)
 
 
+def pose(R, t):
+    """geometry_msgs/Pose from a rotation matrix (3, 3) and a position (3,) m."""
+    from gm_estimator.geometry import matrix_to_quat
+
+    q = matrix_to_quat(R)
+    Point, Quat = msg_class("geometry_msgs/msg/Point"), msg_class("geometry_msgs/msg/Quaternion")
+    return msg_class("geometry_msgs/msg/Pose")(
+        position=Point(x=float(t[0]), y=float(t[1]), z=float(t[2])),
+        orientation=Quat(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])))
+
+
 def recover(path: str | os.PathLike, out: str | os.PathLike | None = None) -> dict[str, int]:
     """Rebuild a complete bag from an unclosed one (writer killed): keeps every message of every
     chunk that reached the disk. Writes `out` (default: `<path>.recovered`); returns counts."""

@@ -32,7 +32,6 @@ import numpy as np
 from gm_detect import bag
 from gm_estimator.body.contacts import detect_contacts
 from gm_estimator.body.topology import FOOT_JOINTS, JOINT_NAMES
-from gm_estimator.geometry import matrix_to_quat
 from gm_eval.synth import camera_paths, terrain as terrain_mod
 from gm_eval.synth.degrade import Degrader, DegradeConfig, blur_vector_px
 from gm_eval.synth.render import DEFAULT_HEIGHT, DEFAULT_WIDTH, Renderer, build_textures, intrinsics_from_vfov
@@ -110,13 +109,8 @@ def bvh_motion(path: str, terrain_kind: str, duration_s: float, fps: float) -> S
                        motion.name or path, scene)
 
 
-def _pose_msg(T):
-    Pose = bag.msg_class("geometry_msgs/msg/Pose")
-    Point = bag.msg_class("geometry_msgs/msg/Point")
-    Quat = bag.msg_class("geometry_msgs/msg/Quaternion")
-    q = matrix_to_quat(T[:3, :3])
-    return Pose(position=Point(x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
-                orientation=Quat(x=q[0], y=q[1], z=q[2], w=q[3]))
+def _pose_of(T):
+    return bag.pose(T[:3, :3], T[:3, 3])
 
 
 def camera_info_msg(stamp_ns: int, K: np.ndarray, width: int, height: int):
@@ -138,7 +132,7 @@ def terrain_msg(stamp_ns: int, scene: terrain_mod.TerrainScene):
         T = np.eye(4)
         T[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]]
         T[:3, 3] = c
-        poses.append(_pose_msg(T))
+        poses.append(_pose_of(T))
     return bag.msg_class("gm_msgs/msg/Terrain")(
         header=bag.header(stamp_ns, "world"), kind=scene.kind, ground_height=float(scene.ground_height),
         box_poses=poses, box_sizes=[Vector3(x=float(s[0]), y=float(s[1]), z=float(s[2])) for s in sizes])
@@ -187,13 +181,13 @@ def synthesize(out: str, motion: SceneMotion, path_kind: str, vfov_deg: float, s
                                                      data=np.frombuffer(jpg.tobytes(), np.uint8)), stamp)
             w.write(TOPICS["camera_info"], camera_info_msg(stamp, K, width, height), stamp)
             w.write(TOPICS["camera_pose"], PoseStamped(header=bag.header(stamp, "world"),
-                                                       pose=_pose_msg(poses[k])), stamp)
+                                                       pose=_pose_of(poses[k])), stamp)
             Troot = np.eye(4)
             Troot[:3, :3] = motion.root_rot[k]
             Troot[:3, 3] = root[k]
             w.write(TOPICS["body"], Body(
                 header=bag.header(stamp, "world"), frame_index=k, joint_names=list(JOINT_NAMES),
-                joints=joints[k].reshape(-1).astype(np.float32), root_pose=_pose_msg(Troot),
+                joints=joints[k].reshape(-1).astype(np.float32), root_pose=_pose_of(Troot),
                 beta=np.asarray(motion.beta, np.float32), height_m=float(motion.height_m),
                 foot_contact=labels.in_contact[k].astype(np.bool_)), stamp)
     secs = time.monotonic() - t0
