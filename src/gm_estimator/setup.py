@@ -24,6 +24,8 @@ setup(
             "gm-train-cvae = gm_estimator.cvae.train:main",
             "gm-eval-cvae = gm_estimator.cvae.evaluate:main",
             "gm-estimator = gm_estimator.estimator.node:main",
+            "gm-train-static-camera = gm_estimator.static_camera.train:main",
+            "gm-eval-static-camera = gm_estimator.static_camera.evaluate:main",
         ],
     },
 )

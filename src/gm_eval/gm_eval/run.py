@@ -1,6 +1,7 @@
 """`gm-run`: run the gm graph on a bag and record every output topic.
 
     gm-run --bag IN --out OUT [--variant complete] [--detector auto|simulated|blazepose] [--set PARAM=VALUE]
+    gm-run --bag IN --out OUT --mode static_unknown [--set update_frames=30] ...
 
 Unless ROS_DOMAIN_ID is set, the run uses a private DDS domain (1..100, from the process id).
 
@@ -15,6 +16,12 @@ scores of thesis 5.6.1 (gm_eval.score).
 Variants (thesis table 5.1): `fixed_ground` (no z-traversal), `cvae` (z-traversal), `cvae_spe`
 (+ step planes), `cvae_ransac` (+ biased RANSAC), `complete` (all), and `odometry` (SIFT + RANSAC
 alone, camera path only: no estimator).
+
+`--mode static_unknown` (thesis chapter 4): the estimator runs the one-shot static-camera regressor
+instead of the cVAE (`gm_estimator.estimator.static_node`). No odometry node is started: the camera
+is static by assumption and the regressor reads only the 2D keypoints, so odometry would cost a SIFT
+pass per frame for deltas nobody reads. `--variant` does not apply; `--set` takes that mode's
+parameters (e.g. update_frames, max_sequence_frames, static_weights).
 """
 from __future__ import annotations
 
@@ -36,6 +43,8 @@ from gm_estimator.estimator.config import VARIANTS as ESTIMATOR_VARIANTS
 from gm_estimator.geometry import quat_to_matrix
 
 VARIANTS = ("odometry",) + tuple(ESTIMATOR_VARIANTS)
+MODES = ("cvae", "static_unknown")
+DEFAULT_VARIANT = "complete"
 IMAGE_TOPIC = "/camera/image/compressed"
 GT_BODY_TOPIC = "/gt/body"
 GT_CAMERA_TOPIC = "/gt/camera_pose"
@@ -73,24 +82,15 @@ def _parse_sets(sets) -> dict:
     return out
 
 
-def build_graph(bag: str, out: str, variant: str, detector: str, estimator_params: dict | None = None) -> GraphSpec:
+def build_graph(bag: str, out: str, variant: str, detector: str, estimator_params: dict | None = None,
+                mode: str = "cvae") -> GraphSpec:
+    if mode not in MODES:
+        raise RunError(f"unknown mode {mode!r} (available: {', '.join(MODES)})")
+    if mode != "cvae":
+        return _build_static_graph(bag, out, mode, detector, estimator_params or {})
     if variant not in VARIANTS:
         raise RunError(f"unknown variant {variant!r} (available: {', '.join(VARIANTS)})")
-    with BagReader(bag) as r:
-        topics = r.topics()
-    if IMAGE_TOPIC not in topics:
-        raise RunError(f"{bag}: no {IMAGE_TOPIC} topic (bag has {', '.join(sorted(topics))})")
-    if detector == "auto":
-        detector = "simulated" if GT_BODY_TOPIC in topics else "blazepose"
-    if detector == "simulated" and GT_BODY_TOPIC not in topics:
-        raise RunError(f"{bag}: the simulated detector needs {GT_BODY_TOPIC} (ground truth); use --detector blazepose")
-    if detector == "simulated":
-        det = NodeSpec("gm_simulated_detector", "gm_detect.simulated_detector_node", {})
-        played = [IMAGE_TOPIC, GT_BODY_TOPIC, GT_CAMERA_TOPIC, "/camera/camera_info"]
-    else:
-        det = NodeSpec("gm_pose_detector", "gm_detect.pose_detector_node",
-                       {"mode": "bag", "compressed_topic": IMAGE_TOPIC})
-        played = [IMAGE_TOPIC]
+    det, played = _detector(bag, detector)
     uses_estimator = variant != "odometry"
     uses_odometry = variant == "odometry" or ESTIMATOR_VARIANTS[variant]["use_odometry"]
     recorded = dict(OUTPUT_TOPICS)
@@ -138,6 +138,50 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
         "pace_source": IMAGE_TOPIC, **pace})
     nodes.append(player)
     return GraphSpec(nodes, exit_when=["gm_player"], stop_delay_s=3.0)
+
+
+def _detector(bag: str, detector: str) -> tuple[NodeSpec, list[str]]:
+    """The detector node for `bag` (auto: simulated when it has ground truth) and the topics to play."""
+    with BagReader(bag) as r:
+        topics = r.topics()
+    if IMAGE_TOPIC not in topics:
+        raise RunError(f"{bag}: no {IMAGE_TOPIC} topic (bag has {', '.join(sorted(topics))})")
+    if detector == "auto":
+        detector = "simulated" if GT_BODY_TOPIC in topics else "blazepose"
+    if detector == "simulated" and GT_BODY_TOPIC not in topics:
+        raise RunError(f"{bag}: the simulated detector needs {GT_BODY_TOPIC} (ground truth); use --detector blazepose")
+    if detector == "simulated":
+        return (NodeSpec("gm_simulated_detector", "gm_detect.simulated_detector_node", {}),
+                [IMAGE_TOPIC, GT_BODY_TOPIC, GT_CAMERA_TOPIC, "/camera/camera_info"])
+    return (NodeSpec("gm_pose_detector", "gm_detect.pose_detector_node", {"mode": "bag", "compressed_topic": IMAGE_TOPIC}),
+            [IMAGE_TOPIC])
+
+
+def _build_static_graph(bag: str, out: str, mode: str, detector: str, estimator_params: dict) -> GraphSpec:
+    """recorder, detector, estimator (static mode), player; no odometry (module docstring)."""
+    from gm_estimator.estimator.static_node import PARAMETERS
+    from gm_estimator.static_camera.streaming import StaticModeConfig
+
+    det, played = _detector(bag, detector)
+    unknown = sorted(k for k in estimator_params if k not in PARAMETERS or k == "mode")
+    if unknown:
+        raise RunError(f"--set {', '.join(unknown)}: not a parameter of mode {mode} (its parameters: "
+                       f"{', '.join(p for p in PARAMETERS if p != 'mode')})")
+    try:
+        cfg = StaticModeConfig(**{k: v for k, v in estimator_params.items() if k in StaticModeConfig.__dataclass_fields__})
+    except (TypeError, ValueError) as exc:
+        raise RunError(f"estimator parameters: {exc}") from exc
+    recorded = {t: m for t, m in OUTPUT_TOPICS.items() if t != "/odometry/delta"}
+    recorded[ESTIMATE_TOPIC] = ESTIMATOR_TOPICS[ESTIMATE_TOPIC]
+    recorder = NodeSpec("gm_recorder", "gm_eval.recorder", {
+        "bag": out, "topics": list(recorded), "types": [f"{t}={m}" for t, m in recorded.items()]})
+    estimator = NodeSpec("gm_estimator", "gm_estimator.estimator.node", {"mode": mode, **estimator_params})
+    # The estimator publishes a run's provisional estimates every update_frames frames: the player may run
+    # that far ahead of them, plus a margin for the detector's latency.
+    player = NodeSpec("gm_player", "gm_eval.player", {
+        "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": 30.0, "pace_source": IMAGE_TOPIC,
+        "pace_topics": [ESTIMATE_TOPIC], "max_ahead": int(cfg.update_frames) + PACE_MARGIN})
+    return GraphSpec([recorder, det, estimator, player], exit_when=["gm_player"], stop_delay_s=3.0)
 
 
 class EstimateMonitor:
@@ -281,7 +325,10 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bag", required=True, help="input bag (PFST-style or gm-video2bag output)")
     ap.add_argument("--out", required=True, help="output bag folder (must not exist)")
-    ap.add_argument("--variant", default="complete", help=f"one of {', '.join(VARIANTS)} (default complete)")
+    ap.add_argument("--mode", choices=MODES, default="cvae",
+                    help="estimator mode: cvae (moving camera, default) or static_unknown (thesis chapter 4)")
+    ap.add_argument("--variant", default=None, help=f"mode cvae: one of {', '.join(VARIANTS)} (default "
+                    f"{DEFAULT_VARIANT})")
     ap.add_argument("--detector", choices=("auto", "simulated", "blazepose"), default="auto")
     ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                     help="estimator node parameter (repeatable), e.g. --set iterations=40")
@@ -296,9 +343,12 @@ def main(argv=None) -> int:
     try:
         if Path(args.out).exists():
             raise RunError(f"{args.out}: exists already")
-        spec = build_graph(args.bag, args.out, args.variant, args.detector, _parse_sets(args.set))
+        if args.mode != "cvae" and args.variant is not None:
+            raise RunError(f"--variant applies to mode cvae only, not to --mode {args.mode}")
+        variant = (args.variant or DEFAULT_VARIANT) if args.mode == "cvae" else None
+        spec = build_graph(args.bag, args.out, variant, args.detector, _parse_sets(args.set), mode=args.mode)
         settled = None
-        if args.variant != "odometry":
+        if variant != "odometry":
             monitor = EstimateMonitor(_topics(args.bag)[IMAGE_TOPIC].count)
             settled = monitor.settled
         t0 = time.monotonic()
@@ -308,7 +358,8 @@ def main(argv=None) -> int:
         if code != 0:
             raise RunError(f"a node failed; see {log_dir}")
         summary = summarize(args.bag, args.out)
-        summary["variant"] = args.variant
+        summary["mode"] = args.mode
+        summary["variant"] = variant
         summary["wall_s"] = round(wall, 2)
     except (RunError, BagError) as exc:
         print(f"gm-run: error: {exc}", file=sys.stderr)

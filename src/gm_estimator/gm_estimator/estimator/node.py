@@ -57,9 +57,10 @@ from .ros_messages import (bias_target_msg, delta_from_msg, frame_from_msgs, glo
                            stamp_ns)
 from .sliding import focal_usable_as_prior
 from .sliding import BiasRequest, FrameEstimate, SlidingWindowEstimator, WindowReport
+from .static_node import STATIC_MODES, StaticModeRunner
 
-MODES = ("cvae",)
-PLANNED_MODES = ("static_unknown", "static_known")
+MODES = ("cvae",) + STATIC_MODES  # static modes: estimator/static_node.py (thesis chapter 4)
+PLANNED_MODES = ("static_known",)
 _RANGES = {  # (low, high) for numeric parameters
     "window_frames": (4, 600), "stride_frames": (1, 599), "fps": (1.0, 240.0), "initial_vfov_deg": (1.0, 170.0),
     "iterations": (0, 10000), "refine_iterations": (0, 10000), "max_refinements": (0, 100),
@@ -81,6 +82,11 @@ class EstimatorNode(Node):
                             "static-camera regressors)", choices=MODES + PLANNED_MODES)
         if self.mode in PLANNED_MODES:
             raise ValueError(f"mode {self.mode!r} is not in this build yet (available: {', '.join(MODES)})")
+        self.static = None
+        if self.mode in STATIC_MODES:  # the static modes build nothing of the cVAE path below
+            self.static = StaticModeRunner(self, self.mode)
+            self.shutdown_timeout_s = self.static.shutdown_timeout_s
+            return
         variant = declare(self, "variant", "complete", DESCRIPTIONS["variant"], choices=tuple(VARIANTS))
         base = EstimatorConfig.for_variant(variant)
         kw = {}
@@ -473,6 +479,8 @@ class EstimatorNode(Node):
     # ---------------------------------------------------------------- shutdown
     def drain(self, timeout_s: float) -> bool:
         """Finish every pending frame (spinning the executor so odometry answers still arrive)."""
+        if self.static is not None:
+            return self.static.drain(timeout_s)
         self._queue_frames(self.pairer.flush())
         self.work.put(("finish", None))
         self.work.put(("stop", None))

@@ -19,8 +19,10 @@ motion corpus (thesis 4.3.2; the simulated detector stands in for DensePose).
 * Joints: (T, 24, 3) in SMPL order (docs/CONVENTIONS.md); keypoints: (T, 33, 2) px, BlazePose order.
 
 API (``from gm_estimator.static_camera import ...``): :func:`load_static_camera_regressor`,
-:func:`predict` -> :class:`StaticCameraEstimate`. Commands: ``python -m gm_estimator.static_camera.train``,
-``python -m gm_estimator.static_camera.evaluate``. Weights and model card: ``static_camera/weights/``.
+:func:`predict` -> :class:`StaticCameraEstimate`. On a frame stream (the estimator node's mode
+``static_unknown``): :class:`.streaming.StaticCameraSequence`. Commands: ``gm-train-static-camera``
+(``python -m gm_estimator.static_camera.train``), ``gm-eval-static-camera``
+(``python -m gm_estimator.static_camera.evaluate``). Weights and model card: ``static_camera/weights/``.
 """
 from .inference import (DEFAULT_WEIGHTS, MIN_LANDMARKS, ONLY_FC_WEIGHTS, NoDetectionsError, StaticCameraEstimate,
                         load_static_camera_regressor, predict)
