@@ -4,8 +4,9 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import threading
 import time
+
+from gm_eval.spinning import SpinningNode as _SpinningNode
 
 
 def ros_param_args(params: dict) -> list[str]:
@@ -49,36 +50,8 @@ def wait_for(predicate, timeout: float, period: float = 0.05) -> bool:
     return predicate()
 
 
-class SpinningNode:
-    """An rclpy node spun in a background thread; use as a context manager in tests."""
+class SpinningNode(_SpinningNode):
+    """An rclpy node spun in a background thread (gm_eval.spinning); use as a context manager in tests."""
 
     def __init__(self, name: str = "gm_test_node"):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        self._rclpy = rclpy
-        self.context = rclpy.context.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = False
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop and self.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def close(self):
-        self._stop = True
-        self._thread.join(5)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self._rclpy.shutdown(context=self.context)
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
+        super().__init__(name)

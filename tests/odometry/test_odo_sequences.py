@@ -5,7 +5,7 @@ import pytest
 
 from gm_odometry import synthetic as S
 from gm_odometry.model_selection import MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY, MODEL_NONE, MODEL_STATIC
-from gm_odometry.odometry import VisualOdometry, delta_from_poses, focal_from_vfov
+from gm_odometry.odometry import VisualOdometry, answer_bias_target, delta_from_poses, focal_from_vfov
 
 F = focal_from_vfov(70.0, 960)
 
@@ -117,3 +117,22 @@ def test_frames_behind_the_estimators_window_are_evicted():
     again = vo.rerun_biased([1, 2], poses[1:3], 1.0)  # evicted: answered, but invalid
     assert len(again) == 1 and not again[0].valid
     assert vo.rerun_biased([3, 4, 5], poses[3:6], 1.0)[0].valid  # the current window still works
+
+
+def test_bias_target_answer_focal_rules_and_eviction():
+    """answer_bias_target (the node's and gm-estimate's handling of a BiasTarget): the estimator's focal is
+    used for the re-run and adopted when asked, ignored while the own self-calibration is well posed or when
+    it is no focal (<= 0, NaN); frames before the window are released afterwards."""
+    imgs, poses = S.translation_sequence(6, F)
+    vo, _ = _run(imgs)
+    f0 = vo.focal_px
+    out = answer_bias_target(vo, [3, 4, 5], poses[3:6], 1.0, 1.1 * f0, 4, 2, adopt_focal=False)
+    assert [d.focal_px for d in out] == pytest.approx([1.1 * f0] * 2) and vo.focal_px == f0
+    assert all(d.window_id == 4 and d.iteration == 2 and d.valid for d in out)
+    assert all(a >= 3 for a, _ in vo.cached_pairs())
+    for focal, own in ((1.2 * f0, True), (0.0, False), (float("nan"), False)):
+        out = answer_bias_target(vo, [3, 4, 5], poses[3:6], 1.0, focal, adopt_focal=True, own_focal_well_posed=own)
+        assert vo.focal_px == f0 and [d.focal_px for d in out] == pytest.approx([f0] * 2)
+    answer_bias_target(vo, [4, 5], poses[4:6], 1.0, 1.1 * f0, adopt_focal=True)
+    assert vo.focal_px == pytest.approx(1.1 * f0) and all(a >= 4 for a, _ in vo.cached_pairs())
+    assert answer_bias_target(vo, [], np.zeros((0, 4, 4)), 1.0, 0.0) == []

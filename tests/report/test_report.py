@@ -227,3 +227,23 @@ def test_time_plots_mark_frames_without_person(bags):
     gap = spans["no estimate"]
     assert gap.x0 == pytest.approx(F.MISSING[0] / F.FPS - half) and gap.x1 == pytest.approx(F.MISSING[0] / F.FPS + half)
     assert report.frame_ranges([3, 4, 5, 9, 11, 12]) == "3-5, 9, 11-12" and report.frame_ranges([]) == ""
+
+
+def test_frame_selection_is_gm_scores(tmp_path, scene):
+    """A frame refined by two windows: the later window wins over a higher iteration of the earlier one,
+    in gm-report as in gm-score (one rule: score.estimate_rank)."""
+    from gm_eval import score
+
+    true_focal = F.focal_from_vfov(F.TRUE_VFOV_DEG, F.HEIGHT)
+    run = tmp_path / "run"
+    with bag.BagWriter(run) as w:
+        for k in range(3):
+            for window, iteration, focal in ((1, 3, true_focal * F.WRONG_FOCAL), (2, 1, true_focal)):
+                m = F.estimate_msg(k, scene.joints[k], scene.local_rot[k], scene.root[k], scene.cam_R[k],
+                                   scene.cam_c[k], focal, iteration=iteration, final=False, detected=True,
+                                   contact=scene.contact[k], reproj=1.0, beta=scene.beta)
+                m.window_id = window
+                w.write("/estimator/global", m, F.stamp(k))
+    assert report.load_run(run).focal_px == pytest.approx([true_focal] * 3, rel=1e-6)
+    est = score.load_estimate(run)
+    assert est.vfov_deg == pytest.approx([F.vfov_from_focal(true_focal, F.HEIGHT)] * 3, rel=1e-5)

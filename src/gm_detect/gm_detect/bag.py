@@ -19,6 +19,8 @@ from rosbags.rosbag2 import Reader, Writer
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from gm_estimator.stamps import ns_from_stamp, sec_nanosec  # noqa: F401 (ns_from_stamp: re-exported)
+
 GM_MSGS_PACKAGE = "gm_msgs"
 BAG_VERSION = 9  # rosbag2 metadata version written (Jazzy reads 9)
 FLUSH_CHUNK_BYTES = 256 * 1024  # flush a chunk to disk once this much is pending (bounds SIGKILL loss)
@@ -260,12 +262,8 @@ def _one_line(exc: BaseException) -> str:
 
 def stamp_from_ns(ns: int):
     """builtin_interfaces/Time from nanoseconds."""
-    Time = msg_class("builtin_interfaces/msg/Time")
-    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
-
-
-def ns_from_stamp(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    sec, nanosec = sec_nanosec(ns)
+    return msg_class("builtin_interfaces/msg/Time")(sec=sec, nanosec=nanosec)
 
 
 def header(stamp_ns: int, frame_id: str):

@@ -43,6 +43,7 @@ from sensor_msgs.msg import CompressedImage, Image
 
 from gm_estimator.diagnostics import Diagnostics
 from gm_estimator.ros_runtime import declare, run_main
+from gm_estimator.stamps import ns_from_stamp
 from gm_msgs.msg import Keypoints2D, LocalPose3D
 
 from .image_codec import CorruptImage, UnsupportedEncoding, compressed_to_bgr, image_to_bgr
@@ -57,10 +58,6 @@ _DEDUP_WINDOW = 64
 # Live mode: history depth of the sensor-data subscription (newest wins anyway).
 _LIVE_DEPTH = 2
 _NS = 1_000_000_000
-
-
-def _stamp_ns(header) -> int:
-    return int(header.stamp.sec) * _NS + int(header.stamp.nanosec)
 
 
 class PoseDetectorNode(Node):
@@ -183,7 +180,7 @@ class PoseDetectorNode(Node):
         return self._arrivals
 
     def _on_image(self, msg, kind: str) -> None:
-        stamp_ns = _stamp_ns(msg.header)
+        stamp_ns = ns_from_stamp(msg.header.stamp)
         with self._lock:
             if stamp_ns in self._recent_set:
                 self.stats["duplicates"] += 1
@@ -230,7 +227,7 @@ class PoseDetectorNode(Node):
 
     # ------------------------------------------------------------------ processing
     def _process(self, index: int, msg, kind: str) -> None:
-        stamp_ns = _stamp_ns(msg.header)
+        stamp_ns = ns_from_stamp(msg.header.stamp)
         if self._worker is not None and self._is_stale(stamp_ns):
             with self._lock:
                 self.stats["dropped_stale"] += 1

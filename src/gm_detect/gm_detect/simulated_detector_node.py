@@ -40,6 +40,7 @@ from std_msgs.msg import Header
 
 from gm_estimator.diagnostics import Diagnostics
 from gm_estimator.ros_runtime import declare, run_main
+from gm_estimator.stamps import ns_from_stamp
 from gm_msgs.msg import GroundTruthBody, Keypoints2D, LocalPose3D
 
 from .messages import make_keypoints2d, make_local_pose3d
@@ -68,10 +69,6 @@ _NOISE_PARAM_DOCS = {
     "xyz_sigma_y_m": (0.0, 1.0, "Local-3D noise std along camera y, metres."),
     "xyz_sigma_z_m": (0.0, 1.0, "Local-3D noise std along camera z (depth), metres."),
 }
-
-
-def _stamp_ns(header) -> int:
-    return int(header.stamp.sec) * _NS + int(header.stamp.nanosec)
 
 
 def quat_xyzw_to_matrix(q) -> np.ndarray:
@@ -159,7 +156,7 @@ class SimulatedDetectorNode(Node):
 
     def _on_body(self, msg: GroundTruthBody) -> None:
         with self._lock:
-            self._store(self._bodies, _stamp_ns(msg.header), msg)
+            self._store(self._bodies, ns_from_stamp(msg.header.stamp), msg)
         self.diag.tick("bodies_in")
         if self._latest_info is None and len(self._bodies) > NO_INFO_GRACE_FRAMES:
             self.diag.degrade("no_camera_info", "bodies arrive but no CameraInfo (true K) has: they wait, "
@@ -168,13 +165,13 @@ class SimulatedDetectorNode(Node):
 
     def _on_pose(self, msg: PoseStamped) -> None:
         with self._lock:
-            self._store(self._poses, _stamp_ns(msg.header), msg)
+            self._store(self._poses, ns_from_stamp(msg.header.stamp), msg)
         self._match()
 
     def _on_info(self, msg: CameraInfo) -> None:
         with self._lock:
-            stamp = _stamp_ns(msg.header)
-            if self._latest_info is None or stamp >= _stamp_ns(self._latest_info.header):
+            stamp = ns_from_stamp(msg.header.stamp)
+            if self._latest_info is None or stamp >= ns_from_stamp(self._latest_info.header.stamp):
                 self._latest_info = msg
             self._infos[stamp] = msg
             while len(self._infos) > self.max_buffer:
@@ -202,7 +199,7 @@ class SimulatedDetectorNode(Node):
                 ready.append((self._bodies.pop(stamp), self._poses.pop(ps), info))
             # CameraInfo entries older than the newest processed stamp are no longer needed.
             if ready:
-                newest = _stamp_ns(ready[-1][0].header)
+                newest = ns_from_stamp(ready[-1][0].header.stamp)
                 for s in [s for s in self._infos if s < newest]:
                     del self._infos[s]
         for body, pose, info in ready:

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
+from gm_estimator.stamps import ns_from_stamp
 from gm_eval.graph import GraphError, GraphRunner, GraphSpec, NodeSpec, load_graph
 
 DETECTORS = ("blazepose", "simulated")
@@ -161,32 +162,23 @@ class LatencyMonitor:
     messages: int = 0
 
     def __post_init__(self):
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from gm_msgs.msg import GlobalEstimate
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+        from gm_eval.spinning import SpinningNode
+
         self._lock = threading.Lock()
-        self._ctx = rclpy.Context()
-        rclpy.init(context=self._ctx, args=[])
-        self.node = rclpy.create_node("gm_latency_monitor", context=self._ctx)
+        self._spinning = SpinningNode("gm_latency_monitor", start=False)
+        self.node = self._spinning.node
         self.node.create_subscription(GlobalEstimate, self.estimate_topic, self._on_estimate,
                                       QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         self.node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diag, 50)
-        self._ex = SingleThreadedExecutor(context=self._ctx)
-        self._ex.add_node(self.node)
-        self._stop = False
-        self._thread = threading.Thread(target=self._spin, name="gm_latency_monitor", daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop and self._ctx.ok():
-            self._ex.spin_once(timeout_sec=0.1)
+        self._spinning.start()
 
     def _on_estimate(self, msg):
         now = time.time_ns()
-        stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        stamp = ns_from_stamp(msg.header.stamp)
         k = int(msg.frame_index)
         with self._lock:
             self.messages += 1
@@ -233,10 +225,7 @@ class LatencyMonitor:
         return out
 
     def close(self):
-        self._stop = True
-        self._thread.join(2.0)
-        self.node.destroy_node()
-        self._ctx.try_shutdown()
+        self._spinning.close()
 
 
 def percentiles(values) -> dict:

@@ -86,14 +86,13 @@ class OfflineOdometry:
         return d, fe
 
     def request(self, req: BiasRequest):
-        # the estimator's focal replaces ours only while our self-calibration is not well posed
-        if self.adopt_focal and req.focal_px > 0 and not (self.focal is not None and self.focal.well_posed):
-            self.vo.set_focal(req.focal_px)
-        own = self.focal is not None and self.focal.well_posed
+        """The estimator's bias request answered as the odometry node answers a BiasTarget."""
+        from gm_odometry.odometry import answer_bias_target
+
         poses = np.stack([make_pose(R, c) for R, c in zip(req.R_wc, req.centre)])
-        out = self.vo.rerun_biased(req.frame_indices.tolist(), poses, req.bias_weight, None if own else req.focal_px,
-                                   req.window_id, req.iteration)
-        self.vo.release_before(int(req.frame_indices[0]))
+        out = answer_bias_target(self.vo, req.frame_indices.tolist(), poses, req.bias_weight, req.focal_px,
+                                 req.window_id, req.iteration, adopt_focal=self.adopt_focal,
+                                 own_focal_well_posed=self.focal is not None and self.focal.well_posed)
         return [_core_delta(d) for d in out]
 
 

@@ -10,7 +10,7 @@ NaN rows (frames without an estimate) leave gaps in the lines instead of being b
 from __future__ import annotations
 
 import pathlib
-from typing import Mapping
+from typing import Iterable, Mapping
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -47,13 +47,21 @@ def _save(fig: Figure, path) -> pathlib.Path:
 
 
 def plot_birds_eye(path, trajectories: Mapping[str, np.ndarray], *, title: str = "",
-                   styles: Mapping[str, dict] | None = None) -> pathlib.Path:
+                   styles: Mapping[str, dict] | None = None,
+                   markers: Mapping[str, tuple[np.ndarray, dict]] | None = None,
+                   arrows: Iterable[tuple[np.ndarray, np.ndarray, dict]] = (),
+                   mark_end: bool = False) -> pathlib.Path:
     """Bird's-eye view (world x right, y up on the page) of several trajectories; writes a PNG.
 
     path: output file (.png); parent folders are created.
     trajectories: label -> (T, 2) or (T, 3) positions in metres (world frame; only x and y
         are drawn). Rows with NaN break the line. Empty or all-NaN entries are skipped.
     styles: optional label -> matplotlib line keyword arguments (color, linestyle, ...).
+    markers: optional label -> ((M, 2|3) points, matplotlib keyword arguments, e.g. marker, color):
+        single points (e.g. frames without a detection), no line; non-finite points are skipped.
+    arrows: optional (origins (M, 2|3), vectors (M, 2|3) in metres, arrowprops keyword arguments)
+        groups, e.g. viewing directions; rows with a non-finite or zero vector are skipped.
+    mark_end: also mark the last finite point of each trajectory (a square).
     The axes have equal scale, so shapes and distances are not distorted. A dot marks the
     first finite point of each trajectory. Returns the written path.
     """
@@ -61,17 +69,27 @@ def plot_birds_eye(path, trajectories: Mapping[str, np.ndarray], *, title: str =
     ax = fig.add_subplot(1, 1, 1)
     drawn = 0
     for label, pts in trajectories.items():
-        pts = np.asarray(pts, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] < 2:
-            raise ValueError(f"plot_birds_eye: {label!r} must have shape (T, 2) or (T, 3), got {pts.shape}")
-        finite = np.isfinite(pts[:, :2]).all(axis=1)
+        pts = _xy_points(label, pts)
+        finite = np.isfinite(pts).all(axis=1)
         if not finite.any():
             continue
         style = {"linewidth": LINE_WIDTH, **dict((styles or {}).get(label, {}))}
         (line,) = ax.plot(pts[:, 0], pts[:, 1], label=label, **style)
-        first = pts[np.argmax(finite), :2]
-        ax.plot(first[0], first[1], "o", color=line.get_color(), markersize=START_MARKER_SIZE)
+        ends = (np.argmax(finite), len(finite) - 1 - np.argmax(finite[::-1]))
+        for end, marker in zip(ends, ("o", "s") if mark_end else ("o",)):
+            ax.plot(pts[end, 0], pts[end, 1], marker, color=line.get_color(), markersize=START_MARKER_SIZE)
         drawn += 1
+    for label, (pts, style) in (markers or {}).items():
+        pts = _xy_points(label, pts)
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        if len(pts):
+            ax.plot(pts[:, 0], pts[:, 1], linestyle="none", label=label, **{"marker": "o", **dict(style)})
+            drawn += 1
+    for origins, vectors, style in arrows:
+        o, v = _xy_points("arrow origins", origins), _xy_points("arrow vectors", vectors)
+        keep = np.isfinite(o).all(axis=1) & np.isfinite(v).all(axis=1) & (np.linalg.norm(v, axis=1) > 0)
+        for (x, y), (dx, dy) in zip(o[keep], v[keep]):
+            ax.annotate("", xy=(x + dx, y + dy), xytext=(x, y), arrowprops={"arrowstyle": "->", "lw": 1, **style})
     ax.set_xlabel("world x (m)")
     ax.set_ylabel("world y (m)")
     ax.set_aspect("equal", adjustable="datalim")
@@ -80,6 +98,14 @@ def plot_birds_eye(path, trajectories: Mapping[str, np.ndarray], *, title: str =
         ax.legend(loc="best", fontsize="small")
     ax.set_title(title or "bird's-eye view (dot: first frame)")
     return _save(fig, path)
+
+
+def _xy_points(label: str, pts) -> np.ndarray:
+    """(T, 2) or (T, 3) positions -> (T, 2) float x, y; anything else is a ValueError naming ``label``."""
+    pts = np.asarray(pts, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] < 2:
+        raise ValueError(f"plot_birds_eye: {label!r} must have shape (T, 2) or (T, 3), got {pts.shape}")
+    return pts[:, :2]
 
 
 def plot_error_over_time(path, frame_index, series: Mapping[str, np.ndarray], *, fps: float | None = None,

@@ -2,9 +2,9 @@
 
     gm-report --run OUT [--bag IN] --out DIR [--stills N] [--no-video] [--no-progress]
 
-Reads the run's `/estimator/global` stream (gm_msgs/GlobalEstimate: per frame the message with
-`final` set, else the one with the highest `iteration`, else the last received) and its
-`/detections/keypoints2d`. Writes into DIR:
+Reads the run's `/estimator/global` stream (gm_msgs/GlobalEstimate: per frame the message gm-score
+selects, `gm_eval.score.estimate_rank`: `final` set, else the latest window, else the highest
+`iteration`, else the last received) and its `/detections/keypoints2d`. Writes into DIR:
 
 * `overlay.mp4` (needs --bag): every input frame with the estimated body reprojected through the
   estimated camera (skeleton lines, orange) over the detector's 2D keypoints (cyan dots); frames
@@ -12,10 +12,11 @@ Reads the run's `/estimator/global` stream (gm_msgs/GlobalEstimate: per frame th
   missing the video falls back to `overlay.avi` (MJPG), and without either it is skipped with a
   message;
 * `still_NNNNN.png` (needs --bag): a few frames side by side, input | overlay;
-* `birdseye.png`: the subject's root path and the camera path seen from above, with the camera's
-  viewing direction; with ground truth in IN (/gt/body, /gt/camera_pose) the truth is drawn too
-  and the estimate is aligned onto it (yaw + scale + translation fitted on the root path, thesis
-  5.6.1, applied to both estimated paths);
+* `birdseye.png` (`gm_eval.plots.plot_birds_eye`): the subject's root path and the camera path seen
+  from above, with the camera's viewing direction; with ground truth in IN (/gt/body,
+  /gt/camera_pose, read as gm-score reads them) the truth is drawn too and the estimate is aligned
+  onto it (yaw + scale + translation fitted on the root path, thesis 5.6.1, applied to both
+  estimated paths);
 * `root_height.png`, `speed.png`, `fov.png` (focal length and vertical FoV of every refinement
   iteration), `reprojection_error.png`: plots over time; frames without a person are shaded red,
   frames without any estimate grey;
@@ -46,16 +47,16 @@ import numpy as np
 from gm_detect.bag import BagError, BagReader, ns_from_stamp
 from gm_estimator.body.topology import NUM_JOINTS, PARENTS
 from gm_estimator.geometry import pose_to_matrix, quat_to_matrix
-from gm_eval import metrics, plausibility as plaus
+from gm_eval import metrics, plausibility as plaus, score
 
 PROG = "gm-report"
 ESTIMATE_TOPIC = "/estimator/global"
 KEYPOINTS_TOPIC = "/detections/keypoints2d"
 IMAGE_TOPIC = "/camera/image/compressed"
 RAW_IMAGE_TOPIC = "/camera/image"
-CAMERA_INFO_TOPIC = "/camera/camera_info"
-GT_BODY_TOPIC = "/gt/body"
-GT_CAMERA_TOPIC = "/gt/camera_pose"
+CAMERA_INFO_TOPIC = score.CAMERA_INFO_TOPIC
+GT_BODY_TOPIC = score.GT_BODY_TOPIC
+GT_CAMERA_TOPIC = score.GT_CAMERA_TOPIC
 
 NS_PER_S = 1_000_000_000
 QUAT_SIZE = 4
@@ -185,11 +186,6 @@ def _vec(values, size: int) -> np.ndarray:
     return a if a.size == size else np.full(size, np.nan)
 
 
-def _selection_key(msg, order: int) -> tuple:
-    """Higher wins: a final message, then the highest iteration, then the last received."""
-    return bool(msg.final), int(msg.iteration), order
-
-
 def estimate_fps(frame_index, stamp_ns, default: float = plaus.NOMINAL_FPS) -> float:
     """Frame rate [Hz] from frame indices (N,) and their stamps [ns] (N,); -1 stamps are ignored.
 
@@ -209,9 +205,10 @@ def estimate_fps(frame_index, stamp_ns, default: float = plaus.NOMINAL_FPS) -> f
 
 
 def load_run(path) -> RunEstimates:
-    """Read a run bag: per frame_index the GlobalEstimate with ``final`` set, else the highest
-    ``iteration``, else the last received; every message also goes into ``history``. Fields a
-    message leaves empty (e.g. no body on a frame without a person) become NaN.
+    """Read a run bag: per frame_index the GlobalEstimate gm-score selects (score.estimate_rank: ``final``
+    set, else the latest window, else the highest ``iteration``, else the last received); every
+    message also goes into ``history``. Fields a message leaves empty (e.g. no body on a frame without
+    a person) become NaN.
     Raises BagError (unreadable bag) or ReportError (no estimates)."""
     with BagReader(path) as r:
         topics = r.topics()
@@ -242,7 +239,7 @@ def load_run(path) -> RunEstimates:
             for k, v in (("frame_index", fi), ("iteration", int(msg.iteration)), ("final", bool(msg.final)),
                          ("focal_px", float(msg.focal_px)), ("vfov_deg", float(msg.vfov_deg))):
                 hist[k].append(v)
-            key = _selection_key(msg, order)
+            key = score.estimate_rank(msg, order)
             if fi not in best or key > best[fi][0]:
                 best[fi] = (key, msg)
     if not best:
@@ -319,36 +316,29 @@ def _row_lookup(run: RunEstimates):
 def load_ground_truth(bag, run: RunEstimates) -> GroundTruth:
     """/gt/body, /gt/camera_pose and /camera/camera_info of the input bag, on the run's grid.
 
-    Matching (docs/CONVENTIONS.md): /gt/body by its frame_index; the others by header stamp
-    first, by their position in the bag (= frame index) second."""
+    Read and matched as gm-score does (score.read_ground_truth, not strict: the topics the bag has):
+    /gt/body by its frame_index; /gt/camera_pose by the body's stamp; the true FoV from the CameraInfo
+    holding at the body's stamp. A bag without /gt/body (e.g. a camera bag with CameraInfo alone) gives
+    the FoV of the CameraInfo holding at each estimate's stamp. Raises ReportError for a topic of the
+    wrong type."""
+    with BagReader(bag) as r:
+        topics = r.topics()
+    try:
+        col = score.read_ground_truth(bag, strict=False)
+    except score.ScoreError as exc:
+        raise ReportError(str(exc)) from None
     n = run.num_frames
     root, joints = np.full((n, 3), np.nan), np.full((n, NUM_JOINTS, 3), np.nan)
     cams, vfov = np.full((n, 3), np.nan), np.full(n, np.nan)
-    by_stamp, by_frame = _row_lookup(run)
-    with BagReader(bag) as r:
-        topics = r.topics()
-        wanted = [t for t in (GT_BODY_TOPIC, GT_CAMERA_TOPIC, CAMERA_INFO_TOPIC) if t in topics]
-        counts = {t: 0 for t in wanted}
-        if wanted:
-            for topic, _, msg in r.messages(wanted):
-                k = counts[topic]
-                counts[topic] += 1
-                if topic == GT_BODY_TOPIC:
-                    i = by_frame(int(msg.frame_index))
-                    if i is not None:
-                        joints[i] = _vec(msg.joints, NUM_JOINTS * 3).reshape(NUM_JOINTS, 3)
-                        p = msg.root_pose.position
-                        root[i] = (p.x, p.y, p.z)
-                    continue
-                i = by_stamp.get(ns_from_stamp(msg.header.stamp))
-                i = by_frame(k) if i is None else i
-                if i is None:
-                    continue
-                if topic == GT_CAMERA_TOPIC:
-                    p = msg.pose.position
-                    cams[i] = (p.x, p.y, p.z)
-                elif int(msg.height) > 0 and float(msg.k[4]) > 0:
-                    vfov[i] = metrics.vfov_deg_from_K(np.asarray(msg.k, float).reshape(3, 3), int(msg.height))
+    truth = col.ground_truth()
+    if len(truth.frame_index):
+        rows = truth.frame_index - int(run.frame_index[0])
+        on_grid = (rows >= 0) & (rows < n)
+        i = rows[on_grid]
+        root[i], joints[i] = truth.root[on_grid], truth.joints[on_grid]
+        cams[i], vfov[i] = truth.camera_centres[on_grid], truth.vfov_deg[on_grid]
+    else:
+        vfov = col.true_vfov_at(run.stamp_ns)
     return GroundTruth(root, joints, cams, vfov, GT_BODY_TOPIC in topics, GT_CAMERA_TOPIC in topics,
                        CAMERA_INFO_TOPIC in topics)
 
@@ -680,47 +670,37 @@ def _apply(sim, x):
 
 
 def plot_birdseye(run: RunEstimates, gt: GroundTruth | None, path: Path) -> Path:
-    """Subject root path and camera path from above (x right, y up), metres."""
-    plt = _plt()
+    """Subject root path and camera path from above (x right, y up), metres (plots.plot_birds_eye):
+    o start, s end, x frames without a person, arrows the camera's viewing direction."""
+    from gm_eval import plots
+
     sim = align_to_ground_truth(run, gt)
     root, cams = _apply(sim, run.root), _apply(sim, run.camera_centres)
     view = run.camera_rotations[:, :, 2]  # optical axis in world
     if sim is not None:
         view = view @ sim[1].T
-    fig, ax = plt.subplots(figsize=(7, 7))
-    ax.plot(root[:, 0], root[:, 1], "-", color=EST_COLOUR, label="subject root (estimate)")
-    ax.plot(cams[:, 0], cams[:, 1], "-", color=CAM_COLOUR, label="camera (estimate)")
+    tracks = {"subject root (estimate)": (root, {"color": EST_COLOUR}),
+              "camera (estimate)": (cams, {"color": CAM_COLOUR})}
     if gt is not None and gt.has_body:
-        ax.plot(gt.root[:, 0], gt.root[:, 1], "--", color=GT_COLOUR, label="subject root (truth)")
+        tracks["subject root (truth)"] = (gt.root, {"color": GT_COLOUR, "linestyle": "--"})
     if gt is not None and gt.has_camera:
-        ax.plot(gt.camera_centres[:, 0], gt.camera_centres[:, 1], "--", color=GT_CAM_COLOUR, label="camera (truth)")
+        tracks["camera (truth)"] = (gt.camera_centres, {"color": GT_CAM_COLOUR, "linestyle": "--"})
     no_p = run.present & ~run.person
-    if no_p.any():
-        ax.plot(root[no_p, 0], root[no_p, 1], "x", color=NO_PERSON_COLOUR, label="no person detected")
-    for pts, colour in ((root, EST_COLOUR), (cams, CAM_COLOUR)):
-        ok = np.nonzero(np.isfinite(pts).all(axis=1))[0]
-        if len(ok):
-            ax.plot(*pts[ok[0], :2], "o", color=colour)
-            ax.plot(*pts[ok[-1], :2], "s", color=colour)
+    markers = {"no person detected": (root[no_p], {"marker": "x", "color": NO_PERSON_COLOUR})}
     allxy = np.concatenate([root[:, :2], cams[:, :2]])
     allxy = allxy[np.isfinite(allxy).all(axis=1)]
     extent = float(np.ptp(allxy, axis=0).max()) if len(allxy) else 1.0
     step = max(1, int(round(CAMERA_ARROW_PERIOD_S * run.fps)))
     length = CAMERA_ARROW_FRACTION * max(extent, 1.0)
-    for i in range(0, run.num_frames, step):
-        d = view[i, :2]
-        if np.isfinite(cams[i]).all() and np.isfinite(d).all() and np.linalg.norm(d) > 0:
-            d = d / np.linalg.norm(d) * length
-            ax.annotate("", xy=(cams[i, 0] + d[0], cams[i, 1] + d[1]), xytext=(cams[i, 0], cams[i, 1]),
-                        arrowprops=dict(arrowstyle="->", color=CAM_COLOUR, lw=1))
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    d = view[::step, :2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = d / np.linalg.norm(d, axis=1, keepdims=True) * length
     title = "bird's-eye view (o start, s end, arrows: camera view direction)"
     if sim is not None:
         title += "\nestimate aligned to truth: yaw + scale + translation of the root path"
-    ax.set_title(title, fontsize="medium")
-    return _finish(fig, ax, path)
+    return plots.plot_birds_eye(path, {k: v[0] for k, v in tracks.items()}, title=title,
+                                styles={k: v[1] for k, v in tracks.items()}, markers=markers,
+                                arrows=[(cams[::step], d, {"color": CAM_COLOUR})], mark_end=True)
 
 
 def plot_root_height(run: RunEstimates, gt: GroundTruth | None, path: Path) -> Path:

@@ -30,7 +30,6 @@ import json
 import math
 import os
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -189,29 +188,18 @@ class EstimateMonitor:
     can wait for a slow estimator instead of guessing a delay."""
 
     def __init__(self, expected: int):
-        import rclpy
         from gm_msgs.msg import GlobalEstimate
         from rclpy.qos import QoSProfile
+
+        from gm_eval.spinning import SpinningNode
 
         self.expected = int(expected)
         self.frames: set[int] = set()
         self.last_progress = time.monotonic()
-        self._rclpy = rclpy
-        self._ctx = rclpy.Context()
-        rclpy.init(context=self._ctx, args=[])
-        self.node = rclpy.create_node("gm_run_monitor", context=self._ctx)
+        self._spinning = SpinningNode("gm_run_monitor", start=False)
+        self.node = self._spinning.node
         self.node.create_subscription(GlobalEstimate, ESTIMATE_TOPIC, self._on, QoSProfile(depth=500))
-        from rclpy.executors import SingleThreadedExecutor
-
-        self._ex = SingleThreadedExecutor(context=self._ctx)
-        self._ex.add_node(self.node)
-        self._stop = False
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop and self._ctx.ok():
-            self._ex.spin_once(timeout_sec=0.1)
+        self._spinning.start()
 
     def _on(self, msg):
         if msg.final and msg.frame_index not in self.frames:
@@ -222,10 +210,7 @@ class EstimateMonitor:
         return len(self.frames) >= self.expected or time.monotonic() - self.last_progress > SETTLE_STALL_S
 
     def close(self):
-        self._stop = True
-        self._thread.join(2.0)
-        self.node.destroy_node()
-        self._ctx.try_shutdown()
+        self._spinning.close()
 
 
 def odometry_path(deltas) -> tuple[np.ndarray, np.ndarray]:

@@ -309,6 +309,14 @@ def _estimate_vfov(msg) -> float:
     return math.nan
 
 
+def estimate_rank(msg, arrival: int) -> tuple:
+    """How a GlobalEstimate ranks among the messages of its frame (refinements): the highest is the
+    frame's estimate. A final message first, then the latest window, then the highest iteration, then
+    the last received (``arrival``: a count that grows with every message read). gm-score, the
+    evaluator node and gm-report all select by this."""
+    return bool(msg.final), int(msg.window_id), int(msg.iteration), int(arrival)
+
+
 class RunCollector:
     """Collects ground-truth and estimate messages of one sequence, in any order.
 
@@ -362,7 +370,7 @@ class RunCollector:
         self._arrivals += 1
         self.estimate_messages += 1
         k = int(msg.frame_index)
-        key = (bool(msg.final), int(msg.window_id), int(msg.iteration), self._arrivals)
+        key = estimate_rank(msg, self._arrivals)
         old = self._est.get(k)
         if old is not None and old[0] > key:
             return
@@ -387,18 +395,25 @@ class RunCollector:
         root = np.full((n, 3), np.nan)
         joints = np.full((n, NUM_JOINTS, 3), np.nan)
         cams = np.full((n, 3), np.nan)
-        vfov = np.full(n, np.nan)
-        info_stamps = np.array(sorted(self._vfov), dtype=np.int64)
-        info_values = np.array([self._vfov[s] for s in info_stamps])
+        stamps = np.zeros(n, dtype=np.int64)
         for i, f in enumerate(frames):
-            stamp, root[i], joints[i] = self._body[int(f)]
-            cam = self._camera.get(stamp)
+            stamps[i], root[i], joints[i] = self._body[int(f)]
+            cam = self._camera.get(int(stamps[i]))
             if cam is not None:
                 cams[i] = cam
-            if len(info_stamps):
-                j = int(np.searchsorted(info_stamps, stamp, side="right")) - 1
-                vfov[i] = info_values[max(j, 0)]  # before the first CameraInfo: take the first
-        return GroundTruth(frames, root, joints, cams, vfov, sequence=self.sequence, scene=dict(self.scene))
+        return GroundTruth(frames, root, joints, cams, self.true_vfov_at(stamps), sequence=self.sequence,
+                           scene=dict(self.scene))
+
+    def true_vfov_at(self, stamps_ns) -> np.ndarray:
+        """(N,) true vertical FoV [deg] at stamps (N,) ns: each CameraInfo holds from its stamp until the
+        next one; before the first, the first holds. NaN when no CameraInfo was seen."""
+        stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+        if not self._vfov:
+            return np.full(len(stamps), np.nan)
+        info_stamps = np.array(sorted(self._vfov), dtype=np.int64)
+        info_values = np.array([self._vfov[s] for s in info_stamps])
+        j = np.searchsorted(info_stamps, stamps, side="right") - 1
+        return info_values[np.maximum(j, 0)]
 
     def estimate(self) -> Estimate:
         """The estimate so far: GlobalEstimates if any arrived, else the odometry path."""
@@ -450,30 +465,41 @@ def _check_type(path, topics: dict, topic: str, expected: str) -> None:
         raise ScoreError(f"{path}: topic {topic} has type {got}, expected {expected}")
 
 
-def load_ground_truth(bag) -> GroundTruth:
-    """GroundTruth from a PFST-style bag (gm-synth). Raises ScoreError / BagError (one line)."""
+def read_ground_truth(bag, *, strict: bool = True) -> RunCollector:
+    """The ground-truth messages of a bag, collected (RunCollector). Raises ScoreError / BagError (one line).
+
+    strict (gm-score): a PFST-style bag (gm-synth) with every topic of GT_TOPIC_TYPES, at least one body
+    and no repeated frame index. Not strict (gm-report, on any input bag): whichever of those topics the
+    bag has are read (none, e.g. a camera bag with CameraInfo alone, is not an error). Either way a
+    topic of the wrong type is an error."""
     path = pathlib.Path(bag)
     col = RunCollector(sequence=path.name)
     with BagReader(path) as r:
         topics = r.topics()
         missing = [t for t in GT_TOPIC_TYPES if t not in topics]
-        if missing:
+        if missing and strict:
             raise ScoreError(f"{path}: not a ground-truth bag: missing topic(s) {', '.join(missing)} "
                              f"(bag has {', '.join(sorted(topics)) or 'none'})")
-        for t, ty in GT_TOPIC_TYPES.items():
-            _check_type(path, topics, t, ty)
-        wanted = list(GT_TOPIC_TYPES)
+        wanted = [t for t in GT_TOPIC_TYPES if t in topics]
+        for t in wanted:
+            _check_type(path, topics, t, GT_TOPIC_TYPES[t])
         if GT_SCENE_TOPIC in topics and topics[GT_SCENE_TOPIC].msgtype == GT_SCENE_TYPE:
             wanted.append(GT_SCENE_TOPIC)
         handlers = {GT_BODY_TOPIC: col.add_gt_body, GT_CAMERA_TOPIC: col.add_gt_camera_pose,
                     CAMERA_INFO_TOPIC: col.add_camera_info, GT_SCENE_TOPIC: col.add_scene}
-        for topic, _, msg in r.messages(wanted):
-            handlers[topic](msg)
-    if col.duplicate_gt_frames:
+        if wanted:
+            for topic, _, msg in r.messages(wanted):
+                handlers[topic](msg)
+    if strict and col.duplicate_gt_frames:
         raise ScoreError(f"{path}: {GT_BODY_TOPIC} repeats {col.duplicate_gt_frames} frame index(es): corrupt bag")
-    if not col.has_ground_truth:
+    if strict and not col.has_ground_truth:
         raise ScoreError(f"{path}: {GT_BODY_TOPIC} has no messages")
-    return col.ground_truth()
+    return col
+
+
+def load_ground_truth(bag) -> GroundTruth:
+    """GroundTruth from a PFST-style bag (gm-synth). Raises ScoreError / BagError (one line)."""
+    return read_ground_truth(bag).ground_truth()
 
 
 def load_estimate(bag, topic: str = ESTIMATE_TOPIC) -> Estimate:

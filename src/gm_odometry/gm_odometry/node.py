@@ -31,6 +31,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from gm_estimator.diagnostics import Diagnostics
 from gm_estimator.geometry import matrix_to_quat, pose_to_matrix
+from gm_estimator.stamps import ns_from_stamp
 from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray, FocalEstimate
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
@@ -43,7 +44,7 @@ from .features import FeatureParams
 from .image_decode import ImageDecodeError, decode_compressed, decode_image
 from .model_selection import SelectionParams
 from .focal_tracker import STREAM_CACHE_FUNDAMENTALS, FocalTracker
-from .odometry import Delta, OdometryParams, VisualOdometry
+from .odometry import Delta, OdometryParams, VisualOdometry, answer_bias_target
 
 #: Bound of the index <-> stamp map (frames).
 _STAMP_MAP_SIZE = 2000
@@ -209,9 +210,9 @@ class OdometryNode(Node):
         if self._index_source == "count":
             idx = self._count
         elif self._index_source == "epoch":
-            idx = int(round((stamp.sec * 1_000_000_000 + stamp.nanosec) * 1e-9 * self._fps))
+            idx = int(round(ns_from_stamp(stamp) * 1e-9 * self._fps))
         else:
-            ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+            ns = ns_from_stamp(stamp)
             if self._first_stamp_ns is None:
                 self._first_stamp_ns = ns
             idx = int(round((ns - self._first_stamp_ns) * 1e-9 * self._fps))
@@ -287,21 +288,17 @@ class OdometryNode(Node):
                                     f"{len(msg.camera_poses)} poses; answering with no deltas")
             self.pub_biased.publish(out)
             return
-        focal = float(msg.focal_px) if msg.focal_px > 0 else None
-        if self.focal_tracker is not None and self.focal_tracker.well_posed:
-            focal = None  # our own self-calibration is well posed: keep it for E and R-from-H
-        if focal is not None and self._adopt_focal:
-            self.vo.set_focal(focal)
         poses = np.array([pose_to_matrix(p) for p in msg.camera_poses]).reshape(-1, 4, 4)
-        deltas = self.vo.rerun_biased(idx, poses, float(msg.bias_weight), focal, msg.window_id, msg.iteration)
+        deltas = answer_bias_target(
+            self.vo, idx, poses, msg.bias_weight, msg.focal_px, msg.window_id, msg.iteration,
+            adopt_focal=self._adopt_focal,
+            own_focal_well_posed=self.focal_tracker is not None and self.focal_tracker.well_posed)
         for d in deltas:
             d.stamp_a = d.stamp_a if isinstance(d.stamp_a, Time) else self._stamps.get(d.frame_index_a)
             d.stamp_b = d.stamp_b if isinstance(d.stamp_b, Time) else self._stamps.get(d.frame_index_b)
             out.deltas.append(delta_to_msg(d, self._frame_id))
         self.pub_biased.publish(out)
         self.diag.set("rerun_ms", round(1000 * (time.perf_counter() - t0), 1))
-        if idx:
-            self.vo.release_before(idx[0])  # earlier frames are final for the estimator (issue 6: eviction)
 
 
 def main(args=None) -> int:

@@ -3,6 +3,7 @@
     vo = VisualOdometry(OdometryParams())
     d = vo.process(frame_index, stamp, image_gray)      # Delta for pair (previous frame, this frame) or None
     ds = vo.rerun_biased(frame_indices, T_world_camera (M, 4, 4), bias_weight, focal_px)   # M - 1 Deltas
+    ds = answer_bias_target(vo, frame_indices, T_world_camera, bias_weight, focal_px, ...)  # a BiasTarget, as the node
     vo.set_focal(f_px); vo.release(frame_indices); vo.summary()
     vo.match_pair(a, b)          # any pair of frames whose features are cached (e.g. a = b - 8): its F is kept
     est = vo.focal_estimate()    # focal self-calibration from the kept F (self_calibration.py)
@@ -352,6 +353,30 @@ class VisualOdometry:
         total = sum(self._counts.values())
         return {"pairs": total, **self._counts,
                 "fractions": {k: (v / total if total else 0.0) for k, v in self._counts.items()}}
+
+
+def answer_bias_target(vo: VisualOdometry, frame_indices: Sequence[int], camera_poses_world: np.ndarray,
+                       bias_weight: float, focal_px: float, window_id: int = 0, iteration: int = 0, *,
+                       adopt_focal: bool = True, own_focal_well_posed: bool = False) -> List[Delta]:
+    """What the odometry does with one bias target of the estimator (gm_msgs/BiasTarget): the biased re-run
+    of its window, shared by the odometry node and gm-estimate (gm_eval.offline).
+
+    focal_px: the estimator's focal (<= 0 or NaN: none). It is used for this re-run, and adopted for the
+    stream from now on when ``adopt_focal``, unless ``own_focal_well_posed`` (the odometry's own focal
+    self-calibration is well posed: then it is kept for E and R-from-H and the estimator's is ignored).
+    Afterwards every cached frame before the window's first frame is released (the estimator's windows only
+    move forward; issue 6). Returns the M - 1 Deltas of VisualOdometry.rerun_biased (stamps as cached).
+    """
+    focal = float(focal_px) if focal_px > 0 else None
+    if own_focal_well_posed:
+        focal = None
+    if focal is not None and adopt_focal:
+        vo.set_focal(focal)
+    idx = [int(i) for i in frame_indices]
+    deltas = vo.rerun_biased(idx, camera_poses_world, float(bias_weight), focal, int(window_id), int(iteration))
+    if idx:
+        vo.release_before(idx[0])
+    return deltas
 
 
 def estimate_focal_from_images(images, spans: Sequence[int] = DEFAULT_FOCAL_SPANS,

@@ -7,6 +7,8 @@ import numpy as np
 
 from ..body.topology import JOINT_NAMES, PARENTS
 from ..geometry import matrix_to_quat, quat_to_matrix, vfov_from_focal
+from ..stamps import ns_from_stamp as stamp_ns  # noqa: F401 (the nodes import it from here)
+from ..stamps import sec_nanosec
 from .observations import FrameObservation, OdometryDelta
 from .sliding import BiasRequest, FrameEstimate
 
@@ -17,12 +19,9 @@ def _f32(x) -> array.array:
     return out
 
 
-def stamp_ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def set_stamp(stamp, ns: int) -> None:
-    stamp.sec, stamp.nanosec = int(ns // 1_000_000_000), int(ns % 1_000_000_000)
+    """Set an rclpy builtin_interfaces/Time in place from nanoseconds."""
+    stamp.sec, stamp.nanosec = sec_nanosec(ns)
 
 
 def frame_from_msgs(kp, pose) -> FrameObservation:
