@@ -37,11 +37,14 @@ def _window(model, scene, variant="cvae_ransac", **kw):
 
 def test_optimisation_lowers_the_reprojection_error_of_the_initial_guess(model, scene):
     opt, state, odo, truth = _window(model, scene)
+    """One first pass as configured (``iterations``): the regularisers (prior, camera smoothness, support
+    plane) slow the fit, so fewer steps than the configured pass need not reach the bound."""
     before = np.nanmean(opt.optimise(state, 0, odo).reprojection_px.numpy())
-    after = opt.optimise(state, 30, odo)
+    n = opt.config.iterations
+    after = opt.optimise(state, n, odo)
     err = np.nanmean(after.reprojection_px.numpy())
     assert err < 0.6 * before and err < 20.0, (before, err)
-    assert after.iterations == 30 and np.isfinite(after.joints.numpy()).all()
+    assert after.iterations == n and np.isfinite(after.joints.numpy()).all()
 
 
 def test_estimated_subject_and_camera_paths_follow_the_truth(model, scene):

@@ -69,9 +69,12 @@ def _chain(model: MotionCVAE, x0: torch.Tensor, z: Optional[torch.Tensor], steps
     xs, cl, pl, nll, zs = [x0], [], [], [], []
     x = x0
     for t in range(steps):
-        mu_p, logvar_p = model.prior(x)
-        zt = z[:, t] if z is not None else mu_p + torch.exp(0.5 * logvar_p) * eps[:, t]
-        nll.append(gaussian_nll(zt, mu_p, logvar_p))
+        if z is None:  # sampling: the prior's mean and std are needed to draw z_t
+            mu_p, logvar_p = model.prior(x)
+            zt = mu_p + torch.exp(0.5 * logvar_p) * eps[:, t]
+            nll.append(gaussian_nll(zt, mu_p, logvar_p))
+        else:
+            zt = z[:, t]
         x, c, s = model.decode(x, zt)
         xs.append(x)
         cl.append(c)
@@ -79,9 +82,17 @@ def _chain(model: MotionCVAE, x0: torch.Tensor, z: Optional[torch.Tensor], steps
         zs.append(zt)
     c0, s0 = model.state_head(x0)
     feats = torch.stack(xs, 1)
+    zs = torch.stack(zs, 1)
+    if z is None:
+        nll = torch.stack(nll, 1)
+    else:
+        # Given latents, the prior does not feed the chain: one batched call over all previous states
+        # instead of one per step (the estimator's inner loop; same values).
+        mu_p, logvar_p = model.prior(feats[:, :-1])
+        nll = gaussian_nll(zs, mu_p, logvar_p)
     contact = torch.sigmoid(torch.stack([c0] + cl, 1))
     plane = torch.sigmoid(torch.stack([s0] + pl, 1))
-    return feats, contact, plane, torch.stack(nll, 1), torch.stack(zs, 1)
+    return feats, contact, plane, nll, zs
 
 
 def features_to_world(features: torch.Tensor, initial: ego.InitialState, beta: Optional[torch.Tensor] = None,

@@ -35,14 +35,17 @@ class EstimatorConfig:
     w_rep: float = 1.0
     w_pose: float = 20.0
     w_shape: float = 0.01
-    w_prior: float = 0.01
+    w_prior: float = 0.03
     w_skate: float = 50.0
     w_step_plane: float = 1.0
-    w_camera_smooth: float = 50.0
+    w_camera_smooth: float = 3000.0
     w_overlap: float = 10.0
     w_focal_prior: float = 0.05
     w_upright: float = 100.0
     w_guess: float = 10.0
+    w_support: float = 1.0
+    support_lag_frames: int = 15
+    support_robust_m: float = 0.03
     guess_iterations: int = 30
     robust_scale: float = 0.05
     kinematic_contacts: bool = True
@@ -110,6 +113,9 @@ DESCRIPTIONS: dict[str, str] = {
     "w_focal_prior": "weight of odometry's self-calibrated focal (per squared std of log f), variants with odometry",
     "w_overlap": "weight of continuity with the previous window on overlapping frames, per m^2",
     "w_guess": "weight of the initial guess (IK fit) the first guess_iterations fit, per m^2",
+    "w_support": "weight of the piecewise-flat ground term on the lagged support height (Geman-McClure); 0 = off",
+    "support_lag_frames": "lag of the support-height difference, frames (about one step at 30 Hz)",
+    "support_robust_m": "Geman-McClure scale of the support-height difference, m (steps well above it are free)",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
     "kinematic_contacts": "contacts for the skating term and L_S also from the estimate's slow feet, not only the cVAE head",
     "robust_scale": "Geman-McClure scale of the reprojection residual, fraction of image height",

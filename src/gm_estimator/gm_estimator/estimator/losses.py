@@ -103,6 +103,35 @@ def step_plane_term(joints: torch.Tensor, contact_prob: torch.Tensor, step_plane
     return step_plane_loss(joints, streaks, reduction="mean")
 
 
+SUPPORT_SOFTMIN_M = 0.01
+"""m: temperature of the soft minimum over the feet heights in ``support_height`` (smooth where the
+lower foot changes at a step)."""
+
+
+def support_height(joints: torch.Tensor, softmin_m: float = SUPPORT_SOFTMIN_M) -> torch.Tensor:
+    """Height of what carries the body: a soft minimum over the foot joints' z, (T,) m, world z up.
+    joints (T, 24, 3) m."""
+    z = joints[:, list(FOOT_JOINTS), 2]
+    return -softmin_m * torch.logsumexp(-z / softmin_m, dim=-1)
+
+
+def support_plane_loss(joints: torch.Tensor, lag_frames: int, robust_m: float) -> torch.Tensor:
+    """The ground is piecewise flat: the support height ``support_height`` changes little over
+    ``lag_frames`` (about one step) except where the subject steps onto another plane.
+
+    Geman-McClure on the lagged difference d_t = h_{t+L} - h_t with scale ``robust_m``: a slow drift
+    (a walk tilted by a wrong world up, a body rising on z-traversal noise) stays in the quadratic part
+    and is pulled flat, while a real step (d of 10 cm and more for a while) saturates and costs a
+    bounded amount. Lagged rather than frame-to-frame so that the heel-to-toe roll within a step,
+    which repeats every step, cancels. Dimensionless mean over the frame pairs (0 if T <= L)."""
+    h = support_height(joints)
+    L = int(lag_frames)
+    if h.shape[0] <= L or L < 1:
+        return h.new_zeros(())
+    d2 = (h[L:] - h[:-L]).square()
+    return (d2 / (d2 + robust_m ** 2)).mean()
+
+
 def camera_smoothness_loss(R_wc: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
     """Handheld cameras move smoothly: mean squared second difference of the centres (m/frame^2)^2
     plus that of the orientation matrices (Frobenius, per frame^2)."""

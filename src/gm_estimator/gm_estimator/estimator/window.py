@@ -296,8 +296,11 @@ class WindowOptimizer:
         terms["upright"] = L.upright_loss(j)
         if cfg.use_step_planes:
             terms["step_plane"] = L.step_plane_term(j, contact, r.step_plane_prob[0])
+        if cfg.w_support > 0:
+            terms["support"] = L.support_plane_loss(j, cfg.support_lag_frames, cfg.support_robust_m)
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
-             "camera_smooth": cfg.w_camera_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane}
+             "camera_smooth": cfg.w_camera_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane,
+             "support": cfg.w_support}
         if self.focal_prior is not None and cfg.focal_px <= 0:
             # odometry's self-calibration (singular values of E = K^T F K): a Gaussian on log f
             f0, rel = self.focal_prior
