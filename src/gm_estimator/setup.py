@@ -26,6 +26,8 @@ setup(
             "gm-estimator = gm_estimator.estimator.node:main",
             "gm-train-static-camera = gm_estimator.static_camera.train:main",
             "gm-eval-static-camera = gm_estimator.static_camera.evaluate:main",
+            "gm-train-known-camera = gm_estimator.known_camera.train:main",
+            "gm-eval-known-camera = gm_estimator.known_camera.evaluate:main",
         ],
     },
 )
