@@ -174,3 +174,24 @@ def test_fixed_ground_variant_runs_on_its_own_weights(scene):
     after = opt.optimise(state, 30)
     assert np.nanmean(after.reprojection_px.numpy()) < 0.6 * before
     assert subject_position_error(after.root_trans.numpy(), truth["root"]).error_mm < 150
+
+
+
+@pytest.mark.parametrize("verdict", [True, False])
+def test_a_camera_odometry_calls_static_is_reported_static(model, verdict):
+    """Issue 8 (real videos): a static camera must come out static. With odometry's static verdicts
+    (CameraDelta.MODEL_STATIC) the estimated centre stays within 2 cm; the same rotations without the
+    verdict (homography pairs: rotation only) let it wander by more than 5 cm, so the bound is the
+    verdict's doing."""
+    from dataclasses import replace
+    frames, deltas, truth = walk_scene(30, seed=8, static_camera=True)
+    if not verdict:
+        deltas = [replace(d, model=2) for d in deltas]
+    cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=30, stride_frames=29)
+    opt = WindowOptimizer(model, cfg)
+    obs = WindowObservations.stack(frames)
+    odo = WindowOdometry.from_deltas(obs.frame_indices, deltas)
+    assert bool(odo.static.all()) == verdict
+    r = opt.optimise(opt.initialise(obs, odo), cfg.iterations, odo)
+    extent = float(np.ptp(r.centre.numpy(), axis=0).max())
+    assert (extent < 0.02) if verdict else (extent > 0.05), extent

@@ -44,6 +44,7 @@ class EstimatorConfig:
     w_upright: float = 100.0
     w_guess: float = 10.0
     w_support: float = 1.0
+    w_static_camera: float = 1e4
     support_lag_frames: int = 15
     support_robust_m: float = 0.03
     guess_iterations: int = 30
@@ -114,6 +115,7 @@ DESCRIPTIONS: dict[str, str] = {
     "w_overlap": "weight of continuity with the previous window on overlapping frames, per m^2",
     "w_guess": "weight of the initial guess (IK fit) the first guess_iterations fit, per m^2",
     "w_support": "weight of the piecewise-flat ground term on the lagged support height (Geman-McClure); 0 = off",
+    "w_static_camera": "weight of the camera staying put over pairs odometry found static, per m^2 (variants with odometry)",
     "support_lag_frames": "lag of the support-height difference, frames (about one step at 30 Hz)",
     "support_robust_m": "Geman-McClure scale of the support-height difference, m (steps well above it are free)",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",

@@ -43,6 +43,9 @@ LANDMARK_SMOOTH_FRAMES = 5
 """Moving-average length of the lifted camera-frame landmarks before IK: per-frame detector noise
 (several cm in depth) would otherwise look like foot motion and hide every contact from the cVAE."""
 IK_ITERATIONS = 120
+IK_WARM_ITERATIONS = 40
+"""IK steps when the new frames start from the previous window's last pose (``warm_start_fit``): on the
+dev bags 40 warm steps reach the landmark error of 120 cold ones (a cold start begins at the rest pose)."""
 IK_LR = 0.05
 IK_REST_WEIGHT = 1e-3
 """Pull of unobserved rotational freedom (e.g. spine twist, wrists) towards the rest pose."""
@@ -166,6 +169,14 @@ def _root_yaw(landmarks_w: np.ndarray, conf: np.ndarray) -> np.ndarray:
     lr = (landmarks_w[:, L_HIP] - landmarks_w[:, R_HIP]) + (landmarks_w[:, L_SHO] - landmarks_w[:, R_SHO])
     yaw = np.arctan2(-lr[:, 1], -lr[:, 0])
     return np.unwrap(yaw)
+
+
+def warm_start_fit(last_local_rot: torch.Tensor, landmarks_w: np.ndarray) -> SkeletonFit:
+    """IK start for new frames from the last estimated frame's pose: its joint rotations (24, 3, 3) for
+    every frame, the root at each frame's landmark mid-hip (T, 33, 3) m world. For ``fit_skeleton(init=)``."""
+    T = landmarks_w.shape[0]
+    hips = torch.as_tensor(0.5 * (landmarks_w[:, L_HIP] + landmarks_w[:, R_HIP]), dtype=torch.float32)
+    return SkeletonFit(last_local_rot.float().expand(T, -1, -1, -1).clone(), hips, torch.zeros(T, 0, 3), torch.zeros(T))
 
 
 def fit_skeleton(landmarks_w: np.ndarray, conf: np.ndarray, skeleton: SkeletonModel,

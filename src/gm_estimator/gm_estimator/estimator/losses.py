@@ -158,6 +158,18 @@ def odometry_bias_loss(R_wc: torch.Tensor, centre: torch.Tensor, odo_R: torch.Te
     return (s_rt * dr * rv + dt * tk).sum() / rv.sum()
 
 
+def static_camera_loss(R_wc: torch.Tensor, centre: torch.Tensor, static: torch.Tensor) -> torch.Tensor:
+    """Pairs odometry found static (no image motion of the background) keep the camera where it was:
+    squared centre step (m^2) plus squared rotation change (Frobenius) per static pair, mean over the
+    static pairs. R_wc (T, 3, 3), centre (T, 3), static (T-1,) bool. Unlike the bias term this needs no
+    schedule: a static verdict is not an estimate to be traded against the body."""
+    m = static.float()
+    if m.sum() == 0:
+        return centre.new_zeros(())
+    d2 = (centre[1:] - centre[:-1]).square().sum(-1) + (R_wc[1:] - R_wc[:-1]).square().sum((-1, -2))
+    return (d2 * m).sum() / m.sum()
+
+
 def upright_loss(joints: torch.Tensor) -> torch.Tensor:
     """Gravity: averaged over the window, the trunk (pelvis -> neck) is vertical. Fixes the tilt gauge
     that reprojection and the local pose leave free (tilting camera and body together changes neither),

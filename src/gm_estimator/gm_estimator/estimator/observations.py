@@ -75,6 +75,10 @@ def _as(x, shape) -> Optional[np.ndarray]:
     return a.reshape(shape)
 
 
+MODEL_STATIC = 3
+"""gm_msgs/CameraDelta.MODEL_STATIC: odometry found no camera motion between the two frames (R = I, t = 0)."""
+
+
 @dataclass
 class OdometryDelta:
     """One camera delta between frames a < b: p_b = R_ba p_a + t_ba (gm_msgs/CameraDelta).
@@ -88,6 +92,10 @@ class OdometryDelta:
     valid: bool
     translation_known: bool
     model: int = 0
+
+    @property
+    def static(self) -> bool:
+        return bool(self.valid) and int(self.model) == MODEL_STATIC
 
 
 @dataclass

@@ -43,12 +43,18 @@ first pass (graduated non-convexity)."""
 class WindowOdometry:
     """Odometry deltas of a window's consecutive frame pairs (pair k = frames k, k+1).
 
-    rotation (T-1, 3, 3) R_ba; translation (T-1, 3) unit t_ba; rot_valid, trans_known (T-1,) bool."""
+    rotation (T-1, 3, 3) R_ba; translation (T-1, 3) unit t_ba; rot_valid, trans_known, static (T-1,) bool
+    (static: odometry saw no camera motion, so the centre does not move either)."""
 
     rotation: torch.Tensor
     translation: torch.Tensor
     rot_valid: torch.Tensor
     trans_known: torch.Tensor
+    static: Optional[torch.Tensor] = None
+
+    def __post_init__(self):
+        if self.static is None:
+            self.static = torch.zeros_like(self.rot_valid)
 
     @classmethod
     def from_deltas(cls, frame_indices: Sequence[int], deltas: Sequence[OdometryDelta]) -> "WindowOdometry":
@@ -59,17 +65,19 @@ class WindowOdometry:
         t = torch.zeros(n, 3)
         rv = torch.zeros(n, dtype=torch.bool)
         tk = torch.zeros(n, dtype=torch.bool)
+        st = torch.zeros(n, dtype=torch.bool)
         for k in range(n):
             d = by_pair.get((int(frame_indices[k]), int(frame_indices[k + 1])))
             if d is None or not d.valid:
                 continue
             R[k] = torch.as_tensor(d.rotation, dtype=torch.float32)
             rv[k] = True
+            st[k] = d.static
             tn = float(np.linalg.norm(d.translation))
             if d.translation_known and tn > 0:
                 t[k] = torch.as_tensor(np.asarray(d.translation) / tn, dtype=torch.float32)
                 tk[k] = True
-        return cls(R, t, rv, tk)
+        return cls(R, t, rv, tk, st)
 
     @property
     def num_valid(self) -> int:
@@ -148,6 +156,7 @@ def _odometry_directed_path(C: torch.Tensor, R_wc: torch.Tensor, odometry: Windo
     # t_ba = R_wb^T (C_a - C_b)  =>  C_b - C_a = -R_wb t_ba (times the unknown scale)
     odo_dir = -(R_wc[1:] @ odometry.translation[..., None])[..., 0]
     step = torch.where(odometry.trans_known[:, None], odo_dir * speed, step)
+    step = torch.where(odometry.static[:, None], torch.zeros_like(step), step)
     return torch.cat([C[:1], C[:1] + torch.cumsum(step, 0)])
 
 
@@ -215,7 +224,13 @@ class WindowOptimizer:
             lm_w = np.einsum("tij,tnj->tni", R_wc.double().numpy(), pc) + C.double().numpy()[:, None]
         new = slice(n_keep, T)
         if T - n_keep > 0:
-            fit = init.fit_skeleton(lm_w[new], obs.keypoint_conf[new] * obs.detected[new, None], self.skeleton)
+            conf_new = obs.keypoint_conf[new] * obs.detected[new, None]
+            if n_keep:  # warm start from the kept frames' last pose: fewer IK steps (the fixed cost of a window)
+                start_fit = init.warm_start_fit(prev.local_rot[prev_offset + n_keep - 1], lm_w[new])
+                fit = init.fit_skeleton(lm_w[new], conf_new, self.skeleton, iterations=init.IK_WARM_ITERATIONS,
+                                        init=start_fit)
+            else:
+                fit = init.fit_skeleton(lm_w[new], conf_new, self.skeleton)
             local_rot = fit.local_rot
             root_trans = fit.root_trans
         else:
@@ -310,6 +325,9 @@ class WindowOptimizer:
         if s.guess_joints is not None and s.iterations < cfg.guess_iterations:
             terms["guess"] = (j - s.guess_joints).square().sum(-1).mean()
             w["guess"] = cfg.w_guess
+        if cfg.use_odometry and odometry is not None and cfg.w_static_camera > 0 and bool(odometry.static.any()):
+            terms["static_camera"] = L.static_camera_loss(R_wc, s.centre, odometry.static)
+            w["static_camera"] = cfg.w_static_camera
         if odometry is not None and b_ransac > 0 and odometry.num_valid:
             terms["bias"] = L.odometry_bias_loss(R_wc, s.centre, odometry.rotation, odometry.translation,
                                                  odometry.rot_valid, odometry.trans_known, cfg.s_rt)
