@@ -117,10 +117,10 @@ def test_sigint_publishes_the_frames_still_pending(tmp_path):
 def test_an_unknown_mode_is_a_one_line_error(tmp_path):
     import subprocess
     import sys
-    r = subprocess.run([sys.executable, "-m", "gm_estimator.estimator.node", "--ros-args", "-p", "mode:=static_known"],
+    r = subprocess.run([sys.executable, "-m", "gm_estimator.estimator.node", "--ros-args", "-p", "mode:=static_bogus"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
-    assert r.stderr.strip().startswith("gm-estimator: error:") and "static_known" in r.stderr
+    assert r.stderr.strip().startswith("gm-estimator: error:") and "static_bogus" in r.stderr
 
 
 def test_estimator_and_odometry_never_subscribe_to_ground_truth(tmp_path):

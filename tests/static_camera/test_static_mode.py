@@ -178,7 +178,7 @@ def test_node_in_mode_static_unknown_publishes_a_final_estimate_per_frame(sequen
 
 
 def test_node_refuses_known_intrinsics_in_mode_static_unknown_with_one_line_error():
-    """4.4 estimates the focal: a known camera is mode static_known (chapter 3), not in this build."""
+    """4.4 estimates the focal: a known camera is mode static_known (chapter 3)."""
     r = subprocess.run([sys.executable, "-m", "gm_estimator.estimator.node", "--ros-args", "-p", "mode:=static_unknown",
                         "-p", "known_intrinsics:=true"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr[-2000:]

@@ -2,6 +2,7 @@
 
     gm-run --bag IN --out OUT [--variant complete] [--detector auto|simulated|blazepose] [--set PARAM=VALUE]
     gm-run --bag IN --out OUT --mode static_unknown [--set update_frames=30] ...
+    gm-run --bag IN --out OUT --mode static_known [--set camera_pose=[x,y,z,qx,qy,qz,qw] --set focal_px=F] ...
 
 Unless ROS_DOMAIN_ID is set, the run uses a private DDS domain (1..100, from the process id).
 
@@ -22,6 +23,15 @@ instead of the cVAE (`gm_estimator.estimator.static_node`). No odometry node is 
 is static by assumption and the regressor reads only the 2D keypoints, so odometry would cost a SIFT
 pass per frame for deltas nobody reads. `--variant` does not apply; `--set` takes that mode's
 parameters (e.g. update_frames, max_sequence_frames, static_weights).
+
+`--mode static_known` (thesis chapter 3): the same graph with the known-camera generator; the camera is
+*given* to the estimator as its `camera_pose` (T_world_camera, world z up, ground at z = 0) and `focal_px`
+parameters. For a PFST-style bag gm-run takes them from the bag: the first /gt/camera_pose and K[0] of
+the first /camera/camera_info (gm-run reads them; the estimator node still reads no /gt/ topic), and
+warns when the bag's camera moves. `--set camera_pose=[...]` and `--set focal_px=F` override them; for
+bags without /gt/camera_pose both are required (or `--set known_intrinsics=true` instead of focal_px,
+when the bag's CameraInfo is a real calibration: the node then reads it). The summary says where the
+camera came from (`camera: given`, `camera_given`).
 """
 from __future__ import annotations
 
@@ -42,11 +52,14 @@ from gm_estimator.estimator.config import VARIANTS as ESTIMATOR_VARIANTS
 from gm_estimator.geometry import quat_to_matrix
 
 VARIANTS = ("odometry",) + tuple(ESTIMATOR_VARIANTS)
-MODES = ("cvae", "static_unknown")
+MODES = ("cvae", "static_unknown", "static_known")
 DEFAULT_VARIANT = "complete"
 IMAGE_TOPIC = "/camera/image/compressed"
 GT_BODY_TOPIC = "/gt/body"
 GT_CAMERA_TOPIC = "/gt/camera_pose"
+CAMERA_INFO_TOPIC = "/camera/camera_info"
+STATIC_CAMERA_TOLERANCE = (0.01, 0.5)
+"""static_known: a bag camera that moves more than this (m, deg) from its first pose is reported as moving."""
 ESTIMATE_TOPIC = "/estimator/global"
 OUTPUT_TOPICS = {
     "/detections/keypoints2d": "gm_msgs/msg/Keypoints2D",
@@ -151,21 +164,28 @@ def _detector(bag: str, detector: str) -> tuple[NodeSpec, list[str]]:
         raise RunError(f"{bag}: the simulated detector needs {GT_BODY_TOPIC} (ground truth); use --detector blazepose")
     if detector == "simulated":
         return (NodeSpec("gm_simulated_detector", "gm_detect.simulated_detector_node", {}),
-                [IMAGE_TOPIC, GT_BODY_TOPIC, GT_CAMERA_TOPIC, "/camera/camera_info"])
+                [IMAGE_TOPIC, GT_BODY_TOPIC, GT_CAMERA_TOPIC, CAMERA_INFO_TOPIC])
     return (NodeSpec("gm_pose_detector", "gm_detect.pose_detector_node", {"mode": "bag", "compressed_topic": IMAGE_TOPIC}),
             [IMAGE_TOPIC])
 
 
 def _build_static_graph(bag: str, out: str, mode: str, detector: str, estimator_params: dict) -> GraphSpec:
     """recorder, detector, estimator (static mode), player; no odometry (module docstring)."""
-    from gm_estimator.estimator.static_node import PARAMETERS
+    from gm_estimator.estimator.static_node import MODE_PARAMETERS
     from gm_estimator.static_camera.streaming import StaticModeConfig
 
     det, played = _detector(bag, detector)
-    unknown = sorted(k for k in estimator_params if k not in PARAMETERS or k == "mode")
+    allowed = MODE_PARAMETERS[mode]
+    unknown = sorted(k for k in estimator_params if k not in allowed or k == "mode")
     if unknown:
         raise RunError(f"--set {', '.join(unknown)}: not a parameter of mode {mode} (its parameters: "
-                       f"{', '.join(p for p in PARAMETERS if p != 'mode')})")
+                       f"{', '.join(p for p in allowed if p != 'mode')})")
+    if mode == "static_known":
+        if "camera_pose" not in estimator_params:
+            raise RunError("mode static_known needs camera_pose (see known_camera_params)")
+        reads_info = estimator_params.get("known_intrinsics") is True and not estimator_params.get("focal_px", 0) > 0
+        if reads_info and CAMERA_INFO_TOPIC not in played:
+            played = played + [CAMERA_INFO_TOPIC]
     try:
         cfg = StaticModeConfig(**{k: v for k, v in estimator_params.items() if k in StaticModeConfig.__dataclass_fields__})
     except (TypeError, ValueError) as exc:
@@ -181,6 +201,74 @@ def _build_static_graph(bag: str, out: str, mode: str, detector: str, estimator_
         "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": 30.0, "pace_source": IMAGE_TOPIC,
         "pace_topics": [ESTIMATE_TOPIC], "max_ahead": int(cfg.update_frames) + PACE_MARGIN})
     return GraphSpec([recorder, det, estimator, player], exit_when=["gm_player"], stop_delay_s=3.0)
+
+
+def known_camera_params(bag: str, params: dict) -> tuple[dict, dict]:
+    """Mode static_known: the estimator parameters with the given camera filled in, and what gm-run reports
+    about it (module docstring). ``--set`` values win; a PFST-style bag (one with /gt/camera_pose) gives
+    the first /gt/camera_pose and K[0] of its first CameraInfo; other bags must have them set."""
+    from gm_estimator.known_camera.data import canonical_camera
+
+    p = dict(params)
+    topics = _topics(bag)
+    has_gt = GT_CAMERA_TOPIC in topics
+    need = ("give --set camera_pose=[x,y,z,qx,qy,qz,qw] (T_world_camera, world z up, metres, ground at z = 0) "
+            "and --set focal_px=F (px)")
+    info: dict = {}
+    if "camera_pose" in p:
+        try:
+            pose = [float(v) for v in p["camera_pose"]]
+        except (TypeError, ValueError):
+            raise RunError(f"--set camera_pose={p['camera_pose']!r}: expected 7 numbers [x,y,z,qx,qy,qz,qw]") from None
+        info["pose_source"] = "--set camera_pose"
+    elif has_gt:
+        with BagReader(bag) as r:
+            poses = [m.pose for _, _, m in r.messages([GT_CAMERA_TOPIC])]
+        q0 = poses[0].orientation
+        pose = [poses[0].position.x, poses[0].position.y, poses[0].position.z, q0.x, q0.y, q0.z, q0.w]
+        info["pose_source"] = f"the bag's first {GT_CAMERA_TOPIC}"
+        R0 = quat_to_matrix(pose[3:])
+        moved_m = max(float(np.linalg.norm(np.array([q.position.x, q.position.y, q.position.z]) - pose[:3]))
+                      for q in poses)
+        moved_deg = max(math.degrees(math.acos(np.clip((np.trace(R0.T @ quat_to_matrix(
+            [q.orientation.x, q.orientation.y, q.orientation.z, q.orientation.w])) - 1) / 2, -1.0, 1.0))) for q in poses)
+        info["bag_camera_moves_m"], info["bag_camera_moves_deg"] = round(moved_m, 4), round(moved_deg, 3)
+        if moved_m > STATIC_CAMERA_TOLERANCE[0] or moved_deg > STATIC_CAMERA_TOLERANCE[1]:
+            print(f"gm-run: warning: the bag's camera moves (up to {moved_m:.3f} m and {moved_deg:.2f} deg from its "
+                  "first pose); mode static_known assumes a static camera and uses the first pose", file=sys.stderr)
+    else:
+        raise RunError(f"mode static_known needs the camera, and {bag} has no {GT_CAMERA_TOPIC}: {need}")
+    if len(pose) != 7 or not all(math.isfinite(v) for v in pose):
+        raise RunError(f"camera_pose {pose}: expected 7 finite numbers [x,y,z,qx,qy,qz,qw]")
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = quat_to_matrix(pose[3:]), pose[:3]
+    try:
+        canonical_camera(T, 1.0, 1, 1)
+    except ValueError as exc:
+        raise RunError(f"camera_pose {pose}: {exc}") from None
+    p["camera_pose"] = pose
+    focal = p.get("focal_px", 0.0)
+    if not isinstance(focal, (int, float)) or isinstance(focal, bool) or not math.isfinite(focal) or focal < 0:
+        raise RunError(f"--set focal_px={focal!r}: expected a focal length in px (> 0)")
+    if focal > 0:
+        p["focal_px"] = float(focal)
+        info["focal_source"] = "--set focal_px"
+    elif p.get("known_intrinsics") is True:
+        if CAMERA_INFO_TOPIC not in topics:
+            raise RunError(f"--set known_intrinsics=true: {bag} has no {CAMERA_INFO_TOPIC}")
+        info["focal_source"] = f"the node reads {CAMERA_INFO_TOPIC} (known_intrinsics)"
+    elif has_gt and CAMERA_INFO_TOPIC in topics:
+        with BagReader(bag) as r:
+            k = next(m.k for _, _, m in r.messages([CAMERA_INFO_TOPIC]))
+        p["focal_px"] = float(k[0])
+        info["focal_source"] = f"K[0] of the bag's first {CAMERA_INFO_TOPIC}"
+    else:
+        raise RunError(f"mode static_known needs the focal length, and {bag} is not a PFST-style bag (no "
+                       f"{GT_CAMERA_TOPIC}) whose CameraInfo could be trusted: give --set focal_px=F (px) or "
+                       "--set known_intrinsics=true")
+    info["camera_pose"] = pose
+    info["focal_px"] = p.get("focal_px") if p.get("focal_px", 0) > 0 else None
+    return p, info
 
 
 class EstimateMonitor:
@@ -311,7 +399,8 @@ def main(argv=None) -> int:
     ap.add_argument("--bag", required=True, help="input bag (PFST-style or gm-video2bag output)")
     ap.add_argument("--out", required=True, help="output bag folder (must not exist)")
     ap.add_argument("--mode", choices=MODES, default="cvae",
-                    help="estimator mode: cvae (moving camera, default) or static_unknown (thesis chapter 4)")
+                    help="estimator mode: cvae (moving camera, default), static_unknown (thesis chapter 4) or "
+                    "static_known (chapter 3: the camera is given; from the bag or --set camera_pose / focal_px)")
     ap.add_argument("--variant", default=None, help=f"mode cvae: one of {', '.join(VARIANTS)} (default "
                     f"{DEFAULT_VARIANT})")
     ap.add_argument("--detector", choices=("auto", "simulated", "blazepose"), default="auto")
@@ -331,7 +420,10 @@ def main(argv=None) -> int:
         if args.mode != "cvae" and args.variant is not None:
             raise RunError(f"--variant applies to mode cvae only, not to --mode {args.mode}")
         variant = (args.variant or DEFAULT_VARIANT) if args.mode == "cvae" else None
-        spec = build_graph(args.bag, args.out, variant, args.detector, _parse_sets(args.set), mode=args.mode)
+        params, camera = _parse_sets(args.set), None
+        if args.mode == "static_known":
+            params, camera = known_camera_params(args.bag, params)
+        spec = build_graph(args.bag, args.out, variant, args.detector, params, mode=args.mode)
         settled = None
         if variant != "odometry":
             monitor = EstimateMonitor(_topics(args.bag)[IMAGE_TOPIC].count)
@@ -345,6 +437,10 @@ def main(argv=None) -> int:
         summary = summarize(args.bag, args.out)
         summary["mode"] = args.mode
         summary["variant"] = variant
+        if camera is not None:  # static_known: say that the camera was given, and from where
+            summary["camera"] = "given"
+            summary["camera_given"] = camera
+            summary["given_vfov_deg"] = summary.pop("estimated_vfov_deg", None)
         summary["wall_s"] = round(wall, 2)
     except (RunError, BagError) as exc:
         print(f"gm-run: error: {exc}", file=sys.stderr)

@@ -59,8 +59,8 @@ from .sliding import focal_usable_as_prior
 from .sliding import BiasRequest, FrameEstimate, SlidingWindowEstimator, WindowReport
 from .static_node import STATIC_MODES, StaticModeRunner
 
-MODES = ("cvae",) + STATIC_MODES  # static modes: estimator/static_node.py (thesis chapter 4)
-PLANNED_MODES = ("static_known",)
+MODES = ("cvae",) + STATIC_MODES  # static modes: estimator/static_node.py (thesis chapters 4 and 3)
+PLANNED_MODES = ()
 _RANGES = {  # (low, high) for numeric parameters
     "window_frames": (4, 600), "stride_frames": (1, 599), "fps": (1.0, 240.0), "initial_vfov_deg": (1.0, 170.0),
     "iterations": (0, 10000), "refine_iterations": (0, 10000), "max_refinements": (0, 100),

@@ -20,11 +20,12 @@ temporal one on egocentrized motion windows (3.3.3, 3.3.5) and a per-frame one o
 
 API (``from gm_estimator.known_camera import ...``): :func:`load_known_camera_regressor`,
 :func:`predict_known` -> :class:`gm_estimator.static_camera.StaticCameraEstimate` (the chapter-4
-regressor's result type). Commands: ``python -m gm_estimator.known_camera.train``,
+regressor's result type); :func:`known_camera_predictor` (one known camera as the streaming predictor of the
+estimator node's mode ``static_known``). Commands: ``python -m gm_estimator.known_camera.train``,
 ``python -m gm_estimator.known_camera.evaluate``. Weights and model card: ``known_camera/weights/``.
 """
 from ..static_camera.inference import NoDetectionsError, StaticCameraEstimate
-from .inference import DEFAULT_WEIGHTS, load_known_camera_regressor, predict_known
+from .inference import DEFAULT_WEIGHTS, known_camera_predictor, load_known_camera_regressor, predict_known
 
-__all__ = ["load_known_camera_regressor", "predict_known", "StaticCameraEstimate", "NoDetectionsError",
-           "DEFAULT_WEIGHTS"]
+__all__ = ["load_known_camera_regressor", "predict_known", "known_camera_predictor", "StaticCameraEstimate",
+           "NoDetectionsError", "DEFAULT_WEIGHTS"]

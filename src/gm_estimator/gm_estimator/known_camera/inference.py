@@ -40,6 +40,8 @@ WINDOW_STRIDE = 16
 """Frames between window starts at inference (4 windows cover each frame of a 64-frame window)."""
 BLEND_FLOOR = 1e-3
 """Added to the sin^2 window weights so that the first and last frames of a sequence keep a weight."""
+RANGE_WARNING_PREFIX = "known-camera regressor:"
+"""Start of :func:`predict_known`'s training-range warnings (:func:`known_camera_predictor` silences them)."""
 
 
 def load_known_camera_regressor(path: str | Path | None = None) -> UNetGenerator:
@@ -121,7 +123,7 @@ def predict_known(model: UNetGenerator, keypoints_px: np.ndarray, confidence: np
     """
     cam = canonical_camera(T_world_camera, focal_px, width, height)
     for msg in training_range_violations(cam):
-        warnings.warn(f"known-camera regressor: {msg}; results are extrapolated", stacklevel=2)
+        warnings.warn(f"{RANGE_WARNING_PREFIX} {msg}; results are extrapolated", stacklevel=2)
     kp = np.asarray(keypoints_px, np.float64)
     conf = np.asarray(confidence, np.float64)
     if kp.ndim != 3 or kp.shape[1:] != (NUM_BLAZEPOSE, 2) or conf.shape != kp.shape[:2]:
@@ -151,5 +153,33 @@ def predict_known(model: UNetGenerator, keypoints_px: np.ndarray, confidence: np
         interpolated=~valid, view_per_frame=view, image_width=int(width), image_height=int(height))
 
 
-__all__ = ["load_known_camera_regressor", "predict_known", "generate_params", "training_range_violations",
-           "DEFAULT_WEIGHTS", "WINDOW_STRIDE"]
+def known_camera_predictor(T_world_camera: np.ndarray, focal_px: float, weights: str | Path | None = None, *,
+                           model: UNetGenerator | None = None):
+    """The chapter 3 generator with one known camera as a streaming predictor (the estimator node's mode
+    ``static_known``): ``(keypoints_px, confidence, width, height) -> StaticCameraEstimate``, the signature
+    :class:`gm_estimator.static_camera.streaming.StaticCameraSequence` runs; and a label for it (the weights
+    file's stem, ``known_camera`` for the shipped weights; it becomes the messages' ``variant``).
+
+    ``T_world_camera`` (4, 4) and ``focal_px`` as :func:`predict_known` takes them; they are checked now
+    (ValueError: not a rotation, looking straight up or down, centre below the ground, focal <= 0).
+    ``model``: an already loaded generator (else ``weights``, None = the shipped ones). The training-range
+    UserWarning is not raised at every run: callers check :func:`training_range_violations` once per image
+    size (it depends on the width through the horizontal FoV).
+    """
+    T = np.array(T_world_camera, np.float64)
+    canonical_camera(T, float(focal_px), 1, 1)  # validates the pose and the focal (the image size comes later)
+    if model is None:
+        model = load_known_camera_regressor(weights)
+    label = Path(weights).stem if weights else "known_camera"
+    f = float(focal_px)
+
+    def run(keypoints_px, confidence, image_width, image_height):
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=RANGE_WARNING_PREFIX, category=UserWarning)
+            return predict_known(model, keypoints_px, confidence, image_width, image_height, f, T)
+
+    return run, label
+
+
+__all__ = ["load_known_camera_regressor", "predict_known", "known_camera_predictor", "generate_params",
+           "training_range_violations", "DEFAULT_WEIGHTS", "WINDOW_STRIDE"]
