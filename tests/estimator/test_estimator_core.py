@@ -152,3 +152,19 @@ def test_variants_switch_the_components_of_table_5_1():
     assert c.use_step_planes and c.use_odometry
     with pytest.raises(ValueError, match="unknown variant"):
         EstimatorConfig.for_variant("odometry")
+
+
+def test_a_delta_spanning_skipped_frames_fills_the_pairs_inside_it():
+    """Live odometry decimates (issue 10): it pairs the newest image with the last one it processed. Such a
+    delta over g frames gives each consecutive pair inside it R^(1/g) and its translation direction, so the
+    window still gets odometry; pairs with a delta of their own keep it."""
+    R3 = axis_angle_to_matrix(torch.tensor([0.0, 0.3, 0.0], dtype=torch.float64)).numpy()
+    t = np.array([1.0, 0.0, 0.0])
+    own = OdometryDelta(4, 5, np.eye(3), np.array([0.0, 1.0, 0.0]), True, True, 1)
+    odo = WindowOdometry.from_deltas(list(range(3, 7)), [OdometryDelta(3, 6, R3, t, True, True, 1), own])
+    assert bool(odo.rot_valid.all()) and bool(odo.trans_known.all())
+    chained = odo.rotation[2] @ odo.rotation[0]  # pairs (3,4) and (5,6) are thirds of the span
+    third = axis_angle_to_matrix(torch.tensor([0.0, 0.1, 0.0])).float()
+    assert torch.allclose(odo.rotation[0], third, atol=1e-5) and torch.allclose(chained, third @ third, atol=1e-5)
+    assert torch.allclose(odo.translation[0], torch.tensor([1.0, 0.0, 0.0]))
+    assert torch.allclose(odo.translation[1], torch.tensor([0.0, 1.0, 0.0]))  # (4,5) had its own delta

@@ -38,7 +38,7 @@ class EstimatorConfig:
     w_prior: float = 0.03
     w_skate: float = 50.0
     w_step_plane: float = 1.0
-    w_camera_smooth: float = 3000.0
+    w_camera_smooth: float = 500.0
     w_overlap: float = 10.0
     w_focal_prior: float = 0.05
     w_upright: float = 100.0

@@ -18,7 +18,7 @@ import torch
 
 from ..body import egocentric as ego
 from ..body.keypoints import blazepose_from_skeleton
-from ..body.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
+from ..body.rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rot6d, rot6d_to_matrix
 from ..body.skeleton import DEFAULT_HEIGHT_M, SkeletonModel
 from ..cvae.model import MotionCVAE
 from ..cvae.rollout import default_skeleton, encode_tracking, rollout
@@ -58,8 +58,18 @@ class WindowOdometry:
 
     @classmethod
     def from_deltas(cls, frame_indices: Sequence[int], deltas: Sequence[OdometryDelta]) -> "WindowOdometry":
-        """Match deltas to the window's pairs by (frame_a, frame_b); missing pairs count as invalid."""
+        """Match deltas to the window's pairs by (frame_a, frame_b); missing pairs count as invalid.
+
+        A delta spanning several frames (odometry decimating a live stream: it pairs the newest image
+        with the last one it processed) stands in for the consecutive pairs inside its span that have no
+        delta of their own: each gets the 1/g-th of its rotation (constant angular rate over the g
+        frames) and its translation direction (the camera's heading changes little over a few frames)."""
         by_pair = {(int(d.frame_a), int(d.frame_b)): d for d in deltas}
+        for d in deltas:
+            a, b = int(d.frame_a), int(d.frame_b)
+            if b - a > 1:
+                for k in range(a, b):
+                    by_pair.setdefault((k, k + 1), _fraction_of(d, k, b - a))
         n = max(len(frame_indices) - 1, 0)
         R = torch.eye(3).repeat(n, 1, 1)
         t = torch.zeros(n, 3)
@@ -135,6 +145,15 @@ class WindowState:
     guess_joints: Optional[torch.Tensor] = None  # (T, 24, 3) the initial guess the first iterations fit
     iterations: int = 0
     seconds: float = 0.0
+
+
+def _fraction_of(d: OdometryDelta, frame_a: int, gap: int) -> OdometryDelta:
+    """The pair (frame_a, frame_a + 1) inside the span of ``d`` (``gap`` frames): rotation R_ba^(1/gap),
+    the span's unit translation direction, the same validity and model."""
+    aa = matrix_to_axis_angle(torch.as_tensor(np.asarray(d.rotation), dtype=torch.float64)) / gap
+    R = axis_angle_to_matrix(aa).numpy()
+    return OdometryDelta(frame_a, frame_a + 1, R, np.asarray(d.translation, np.float64), d.valid, d.translation_known,
+                         d.model)
 
 
 def _fixed_camera_pose(pose) -> tuple[torch.Tensor, torch.Tensor]:
