@@ -2,7 +2,7 @@
 
     python bench/estimator/bench_variants.py --out DIR [--variants cvae,cvae_spe,cvae_ransac,complete]
         [--terrains flat,single-step] [--paths lateral90,radial,follow-fast] [--vfov 90] [--seed 100]
-        [--duration 4] [--set PARAM=VALUE ...]
+        [--duration 4] [--set PARAM=VALUE ...] [--schedules zero,constant,linear]
 
 Per bag (generated once with gm-synth into DIR/bags, seeds disjoint from anything used while the
 defaults were chosen): `gm-run --variant odometry` records the simulated detections and the
@@ -58,8 +58,8 @@ def score_odometry(bag: Path) -> dict:
     return {k: (None if not np.isfinite(v) else float(v)) for k, v in r.metric_values().items()}
 
 
-def run_variant(out: Path, bag: Path, variant: str, sets: list[str]) -> dict:
-    est = out / "runs" / f"{bag.name}.{variant}"
+def run_variant(out: Path, bag: Path, variant: str, sets: list[str], tag: str = "") -> dict:
+    est = out / "runs" / f"{bag.name}.{variant}{tag}"
     js = est.parent / (est.name + ".json")
     if not js.exists():
         subprocess.run(["rm", "-rf", str(est)])
@@ -67,8 +67,9 @@ def run_variant(out: Path, bag: Path, variant: str, sets: list[str]) -> dict:
                 "--out", str(est), "--variant", variant, "--json", str(js), "--no-progress"]
         for s in sets:
             args += ["--set", s]
-        if _run(args, out / "logs" / f"{bag.name}.{variant}.log") != 0:
-            return {"error": (out / "logs" / f"{bag.name}.{variant}.log").read_text()[-400:]}
+        log = out / "logs" / f"{est.name}.log"
+        if _run(args, log) != 0:
+            return {"error": log.read_text()[-400:]}
     return json.loads(js.read_text())
 
 
@@ -85,6 +86,25 @@ def table(records: list[dict], key: str, values: list[str], variants: list[str])
     return "\n".join(lines)
 
 
+REFINEMENT = ("refinements_per_window", "converged_fraction", "seconds_per_window")
+
+
+def schedule_table(records: list[dict], schedules: list[str]) -> str:
+    """Table 5.2: the complete method per bias schedule, with the refinement loop's round trips."""
+    lines = ["| schedule | " + " | ".join(SHORT) + " | refinements / window | converged windows | s / window | runs |",
+             "|---" * (len(SHORT) + 5) + "|"]
+    for sch in schedules:
+        rs = [r for r in records if r.get("schedule") == sch and r.get("scores")]
+        if not rs:
+            continue
+        means = [np.nanmean([np.nan if r["scores"][m] is None else r["scores"][m] for r in rs]) for m in METRICS]
+        extra = [np.nanmean([np.nan if r.get(k) is None else r[k] for r in rs]) for k in REFINEMENT]
+        cells = ["-" if not np.isfinite(x) else f"{x:.1f}" for x in means]
+        cells += [f"{extra[0]:.2f}", f"{100 * extra[1]:.0f} %", f"{extra[2]:.2f}"]
+        lines.append(f"| {sch} | " + " | ".join(cells) + f" | {len(rs)} |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", required=True)
@@ -95,7 +115,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=100)
     ap.add_argument("--duration", type=float, default=4.0)
     ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--schedules", default="", help="also run `complete` with each bias schedule (table 5.2), "
+                    "e.g. zero,constant,linear")
     a = ap.parse_args(argv)
+    schedules = [x for x in a.schedules.split(",") if x]
     out = Path(a.out)
     for d in ("bags", "runs", "logs"):
         (out / d).mkdir(parents=True, exist_ok=True)
@@ -114,12 +137,20 @@ def main(argv=None) -> int:
                                 "scores": r.get("scores"), "error": r.get("error"), "wall_s": r.get("wall_s"),
                                 "optimiser_s": r.get("optimiser_s"), "frames": r.get("frames")})
                 print(f"{bag.name} {v}: {r.get('scores') or r.get('error')}", flush=True)
+            for sch in schedules:
+                r = run_variant(out, bag, "complete", a.set + [f"schedule={sch}"], tag=f".schedule_{sch}")
+                records.append({"bag": bag.name, "terrain": kind, "path": path, "variant": f"complete/{sch}",
+                                "schedule": sch, "scores": r.get("scores"), "error": r.get("error"),
+                                **{k: r.get(k) for k in REFINEMENT}})
+                print(f"{bag.name} complete schedule {sch}: {r.get('scores') or r.get('error')}", flush=True)
     allv = ["odometry"] + variants
     md = ["# Estimator variants on held-out PFST-style bags (bench/estimator/bench_variants.py)", "",
           f"bags: terrains {a.terrains}, paths {a.paths}, vfov {a.vfov:g}, seeds from {a.seed}, {a.duration:g} s; "
           f"estimator overrides: {a.set or 'none'}; total {time.time() - t0:.0f} s", "",
           "## By terrain (table 5.1)", "", table(records, "terrain", ["flat", "obstacle"], allv), "",
           "## By camera path (table 5.3)", "", table(records, "path", a.paths.split(","), allv), ""]
+    if schedules:
+        md += ["## Bias schedules (table 5.2, complete)", "", schedule_table(records, schedules), ""]
     text = "\n".join(md)
     print(text)
     (out / "results.md").write_text(text)

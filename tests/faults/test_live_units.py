@@ -147,3 +147,14 @@ def test_gm_live_dump_graph_writes_a_gm_graph_file(tmp_path):
     spec = load_graph(str(out))
     est = {n.name: n for n in spec.nodes}["gm_estimator"]
     assert est.params["max_lag_s"] == 0.5 and est.params["provisional_estimates"] is True
+
+
+def test_gm_graph_live_is_gm_live(tmp_path):
+    """Issue 10's spelling `gm-graph --live --image-topic ...` builds the same live graph as gm-live."""
+    from gm_eval.graph import main as graph_main
+    out = tmp_path / "live.yaml"
+    assert graph_main(["--live", "--image-topic", "/y/image_raw", "--dump-graph", str(out)]) == 0
+    spec = load_graph(str(out))
+    names = [n.name for n in spec.nodes]
+    assert names[:3] == ["pose_detector", "gm_odometry", "gm_estimator"], names
+    assert {n.name: n for n in spec.nodes}["pose_detector"].params["image_topic"] == "/y/image_raw"

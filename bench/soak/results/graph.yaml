@@ -16,8 +16,8 @@ nodes:
     params:
       variant: complete
       window_frames: 24
-      stride_frames: 16
-      iterations: 8
+      stride_frames: 20
+      iterations: 6
       refine_iterations: 2
       max_refinements: 1
       odometry_timeout_s: 1.0

@@ -14,6 +14,8 @@ its node class as `NODE`, and the YAML key must be that node's name). `--set NAM
 overrides a parameter (VALUE parsed as YAML). SIGINT/SIGTERM to gm-graph are forwarded as
 SIGINT to every node (in reverse start order), escalating to SIGTERM and SIGKILL after
 `--grace` seconds, so recorders close their bags.
+
+`gm-graph --live [gm-live options]` runs the live camera graph instead (the same as `gm-live`).
 """
 from __future__ import annotations
 
@@ -225,6 +227,11 @@ def run_in_process(spec: GraphSpec) -> int:
 
 
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--live" in argv:  # `gm-graph --live ...` is gm-live (issue 10's spelling): the live graph, built in code
+        from gm_eval.live import main as live_main
+        argv.remove("--live")
+        return live_main(argv)
     ap = argparse.ArgumentParser(prog="gm-graph", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("config", help="graph YAML file")

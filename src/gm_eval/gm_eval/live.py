@@ -15,7 +15,7 @@ Every node counts frames by the epoch frame index round(stamp * 30), so indices 
 nodes, late starters and restarts (docs/CONVENTIONS.md: frame_index first, stamp second).
 
 Live estimator settings (LIVE_ESTIMATOR; each can be changed with --set gm_estimator.PARAM=VALUE):
-windows of 24 frames with stride 16 and 8 + 2 iterations (one odometry round trip) instead of
+windows of 24 frames with stride 20 and 6 + 2 iterations (one odometry round trip) instead of
 45 / 30 and 60 + 3 x 20, a provisional per-frame estimate on arrival (non-final, window_id 0),
 non-final estimates after each window's first pass, frames older than 1 s dropped when the
 optimisation is behind (counted), gaps of up to 4 frames filled, longer ones restart the chain.
@@ -48,7 +48,7 @@ LIVE_IMAGE_QUEUE = 2
 STATUS_PERIOD_S = 5.0
 POLL_S = 0.2
 LIVE_ESTIMATOR = {
-    "window_frames": 24, "stride_frames": 16, "iterations": 8, "refine_iterations": 2, "max_refinements": 1,
+    "window_frames": 24, "stride_frames": 20, "iterations": 6, "refine_iterations": 2, "max_refinements": 1,
     "odometry_timeout_s": 1.0, "delta_wait_s": 0.3, "flush_idle_s": 1.0, "shutdown_timeout_s": 30.0,
     "provisional_estimates": True, "first_pass_estimates": True, "max_lag_s": 1.0, "max_gap_frames": 4,
 }

@@ -55,6 +55,20 @@ def _core_delta(d) -> OdometryDelta:
                          bool(d.translation_known), int(d.model))
 
 
+def refinement_summary(reports) -> dict:
+    """Per-window means of the 5.5.2 loop (table 5.2's "iterations to converge"): odometry round trips,
+    the share of windows whose paths agreed, Adam iterations and seconds per window. ``reports``:
+    SlidingWindowEstimator.reports (WindowReport)."""
+    if not reports:
+        return {"refinements_per_window": None, "converged_fraction": None, "iterations_per_window": None,
+                "seconds_per_window": None}
+    n = len(reports)
+    return {"refinements_per_window": round(sum(r.refinements for r in reports) / n, 2),
+            "converged_fraction": round(sum(bool(r.converged) for r in reports) / n, 3),
+            "iterations_per_window": round(sum(r.iterations for r in reports) / n, 1),
+            "seconds_per_window": round(sum(r.seconds for r in reports) / n, 3)}
+
+
 def usable_focal(fe) -> bool:
     """Pass a focal self-calibration to the estimator as a prior (its weight is 1 / rel_std^2, so an
     uncertain one pulls little), unless it is no estimate at all."""
@@ -186,7 +200,8 @@ def main(argv=None) -> int:
         wall = time.perf_counter() - t0
         write_estimates(args.out, est, deltas, args.variant, detector)
         summary = {"bag": args.bag, "variant": args.variant, "frames": len(est), "windows": len(reports),
-                   "wall_s": round(wall, 2), "optimiser_s": round(sum(r.seconds for r in reports), 2)}
+                   "wall_s": round(wall, 2), "optimiser_s": round(sum(r.seconds for r in reports), 2),
+                   **refinement_summary(reports)}
         with BagReader(args.bag) as r:
             has_gt = "/gt/body" in r.topics()
         if has_gt:

@@ -165,6 +165,9 @@ class EstimatorNode(Node):
         self.errors = 0
         self.told_cvae_only = False
         self.seen_deltas: set[int] = set()
+        # Newest frame_b of an unbiased delta: odometry works in frame order, so a frame at or before it
+        # that has no delta was skipped (live decimation) and waiting for it would only add latency.
+        self.newest_delta_b = -1
         self.first_frame_seen = False  # the first frame of a stream has no delta to wait for
         self.held: list = []  # worker: frames waiting for their unbiased odometry delta
         self.last_added: int | None = None  # worker: the newest frame index in the window chain
@@ -349,6 +352,7 @@ class EstimatorNode(Node):
                     self.estimator.set_focal_prior(*item)
                 elif kind == "delta":
                     self.seen_deltas.add(int(item.frame_b))
+                    self.newest_delta_b = max(self.newest_delta_b, int(item.frame_b))
                     self._guarded(lambda: self.estimator.add_delta(item))
                 elif kind == "finish":
                     self._guarded(lambda: [self._add(f) for f, _ in held])
@@ -360,7 +364,8 @@ class EstimatorNode(Node):
                 while held and not (self.known_intrinsics and self.config.focal_px <= 0):
                     f, t_in = held[0]
                     waiting = (self.config.use_odometry and self.sub_delta.get_publisher_count() > 0
-                               and int(f.frame_index) not in self.seen_deltas and self.first_frame_seen
+                               and int(f.frame_index) not in self.seen_deltas
+                               and int(f.frame_index) > self.newest_delta_b and self.first_frame_seen
                                and time.monotonic() - t_in < self.delta_wait_s)
                     if waiting:
                         break
