@@ -5,7 +5,6 @@ on a synthetic static-camera sequence; the node over real DDS as a child process
 parameters, or the focal from CameraInfo); gm-run end to end on a short static PFST-style bag from gm-synth,
 where gm-run takes the camera from the bag. Patterns as tests/static_camera/test_static_mode.py.
 """
-import json
 import math
 import subprocess
 import sys
@@ -14,17 +13,15 @@ import time
 import numpy as np
 import pytest
 
-from gm_estimator.estimator.observations import FrameObservation
 from gm_estimator.geometry import matrix_to_quat, quat_to_matrix
 from gm_estimator.known_camera import known_camera_predictor, load_known_camera_regressor, predict_known
-from gm_estimator.static_camera.data import ClipCycle, synthesize_sequence
-from gm_estimator.static_camera.streaming import StaticCameraSequence, StaticModeConfig
 
 from ..rosproc import SpinningNode, start_node, stop, wait_for
+from ..static_modes import HORIZON, STREAM_FRAMES, UPDATE, gm_run, make_sequence, synth_static_bag
+from ..static_modes import frames as _frames
+from ..static_modes import publish_keypoints as _publish_keypoints
+from ..static_modes import stream as _stream
 
-FRAME_NS = 33_333_333  # 30 fps stamps
-UPDATE, HORIZON = 20, 60  # small, so a 200-frame stream runs into the horizon several times
-STREAM_FRAMES = 200
 NODE_FRAMES = 50
 POSE_DECIMALS = 9
 """The given camera_pose is passed to the node with this many decimals (and compared after that rounding)."""
@@ -37,9 +34,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def sequence(walk_clips, skeleton):
-    """A synthetic static-camera sequence (procedural walks, never trained on), >= STREAM_FRAMES frames."""
-    rng = np.random.default_rng(5)
-    return synthesize_sequence(ClipCycle(walk_clips, rng), rng, STREAM_FRAMES, skeleton)
+    return make_sequence(walk_clips, skeleton)
 
 
 @pytest.fixture(scope="module")
@@ -55,20 +50,6 @@ def camera(sequence):
     Tr = np.eye(4)
     Tr[:3, :3], Tr[:3, 3] = quat_to_matrix(pose[3:]), pose[:3]
     return pose, Tr, float(sequence.camera.focal_px)
-
-
-def _frames(seq, n):
-    size = (seq.camera.width, seq.camera.height)
-    return [FrameObservation.make(i, i * FRAME_NS, size, seq.keypoints_px[i], seq.confidence[i]) for i in range(n)]
-
-
-def _stream(predictor, frames, skeleton, config=StaticModeConfig(UPDATE, HORIZON)):
-    out = []
-    core = StaticCameraSequence(predictor, config, out.append, skeleton=skeleton)
-    for f in frames:
-        core.add_frame(f)
-    core.finish()
-    return core, out
 
 
 def test_core_with_the_known_camera_emits_every_frame_final_in_order_with_the_given_camera(model, sequence, camera,
@@ -122,24 +103,6 @@ def _pose_args(pose) -> list[str]:
 def _start(params, pose, tmp_path):
     return start_node("gm_estimator.estimator.node", {"mode": "static_known", "flush_idle_s": 1.0, **params},
                       extra_args=_pose_args(pose), log_path=tmp_path / "est.log")
-
-
-def _publish_keypoints(sn, seq, frames, period=0.01, pub=None):
-    from builtin_interfaces.msg import Time
-    from gm_detect.messages import make_keypoints2d
-    from gm_msgs.msg import Keypoints2D
-    from std_msgs.msg import Header
-
-    if pub is None:
-        pub = sn.node.create_publisher(Keypoints2D, "/detections/keypoints2d", 200)
-        assert wait_for(lambda: pub.get_subscription_count() > 0, 60)
-    for i in frames:
-        ns = i * FRAME_NS
-        h = Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="camera")
-        pub.publish(make_keypoints2d(h, i, "SIMULATED:test", bool(seq.detected[i]),
-                                     (seq.camera.width, seq.camera.height), seq.keypoints_px[i], seq.confidence[i]))
-        time.sleep(period)
-    return pub
 
 
 def _subscriptions(sn, name="gm_estimator"):
@@ -241,35 +204,20 @@ def test_node_refuses_static_known_without_the_camera_with_one_line_error(params
 # ---------------------------------------------------------------- gm-run end to end
 @pytest.fixture(scope="module")
 def static_bag(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bag") / "static"
-    r = subprocess.run([sys.executable, "-m", "gm_eval.synth_cli", "--terrain", "flat", "--path", "static",
-                        "--vfov", "90", "--seed", "3", "--duration", "2.5", "--width", "270", "--height", "480",
-                        "--out", str(out)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    return out
+    return synth_static_bag(tmp_path_factory)
 
 
 def test_gm_run_mode_static_known_takes_the_camera_from_the_bag_and_scores_every_frame(static_bag, tmp_path):
     """Chapter 3 end to end: detector -> known-camera generator -> recorder, scored with 5.6.1; camera given."""
     from gm_detect.bag import BagReader
 
-    out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(static_bag), "--out", str(out),
-                        "--mode", "static_known", "--set", "flush_idle_s=1.0", "--json", str(tmp_path / "s.json")],
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    summary = json.loads((tmp_path / "s.json").read_text())
+    summary, n, out = gm_run(static_bag, tmp_path, "static_known")
     with BagReader(static_bag) as b:
-        n = b.topics()["/camera/image/compressed"].count
         gt = next(m.pose for _, _, m in b.messages(["/gt/camera_pose"]))
         k = next(m.k for _, _, m in b.messages(["/camera/camera_info"]))
-    assert summary["mode"] == "static_known" and summary["estimates_final"] == n
     assert summary["camera"] == "given" and "/gt/camera_pose" in summary["camera_given"]["pose_source"]
     assert summary["camera_given"]["focal_px"] == pytest.approx(k[0])
-    s = summary["scores"]
-    assert all(s[key] is not None and s[key] >= 0 for key in ("subject_mean_position_error_mm", "fov_error_deg",
-                                                             "root_relative_mpjpe_mm")), (s, summary["score_notes"])
-    assert s["fov_error_deg"] < 1e-3  # the focal was given
+    assert summary["scores"]["fov_error_deg"] < 1e-3  # the focal was given
     T = np.eye(4)
     T[:3, :3] = quat_to_matrix([gt.orientation.x, gt.orientation.y, gt.orientation.z, gt.orientation.w])
     T[:3, 3] = [gt.position.x, gt.position.y, gt.position.z]

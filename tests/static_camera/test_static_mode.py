@@ -4,7 +4,6 @@ The core (``static_camera.streaming``) is tested without ROS on synthetic static
 fixtures of this folder); the node over real DDS as a child process; gm-run end to end on a short
 static PFST-style bag from gm-synth.
 """
-import json
 import signal
 import subprocess
 import sys
@@ -13,16 +12,14 @@ import time
 import numpy as np
 import pytest
 
-from gm_estimator.estimator.observations import FrameObservation
 from gm_estimator.static_camera.articulation import articulate, fk_error_m
-from gm_estimator.static_camera.data import ClipCycle, synthesize_sequence
-from gm_estimator.static_camera.streaming import StaticCameraSequence, StaticModeConfig, static_unknown_predictor
+from gm_estimator.static_camera.streaming import static_unknown_predictor
 
 from ..rosproc import SpinningNode, start_node, stop, wait_for
-
-FRAME_NS = 33_333_333  # 30 fps stamps
-UPDATE, HORIZON = 20, 60  # small, so a 200-frame stream runs into the horizon several times
-STREAM_FRAMES = 200
+from ..static_modes import HORIZON, STREAM_FRAMES, UPDATE, gm_run, make_sequence, synth_static_bag
+from ..static_modes import frames as _frames
+from ..static_modes import publish_keypoints as _publish_keypoints
+from ..static_modes import stream as _stream
 PLAUSIBLE_VFOV_DEG = 20.0
 """The shipped model's mean held-out vFoV error is 5.9 deg (MODEL_CARD.md); a test sequence is one draw, so
 the node tests only that the focal is in the right range, not the model's accuracy."""
@@ -37,31 +34,7 @@ def predictor():
 
 @pytest.fixture(scope="module")
 def sequence(walk_clips, skeleton):
-    """A synthetic static-camera sequence (procedural walks, never trained on), >= STREAM_FRAMES frames."""
-    rng = np.random.default_rng(5)  # a draw whose person is in view in 196 of the first 200 frames
-    return synthesize_sequence(ClipCycle(walk_clips, rng), rng, STREAM_FRAMES, skeleton)
-
-
-def _frames(seq, n=None, drop=()):
-    """FrameObservations of the first n frames of a SyntheticSequence; frames in ``drop`` without a person."""
-    n = seq.num_frames if n is None else n
-    size = (seq.camera.width, seq.camera.height)
-    out = []
-    for i in range(n):
-        if i in drop:
-            out.append(FrameObservation.empty(i, i * FRAME_NS, size))
-        else:
-            out.append(FrameObservation.make(i, i * FRAME_NS, size, seq.keypoints_px[i], seq.confidence[i]))
-    return out
-
-
-def _stream(predictor, frames, skeleton, config=StaticModeConfig(UPDATE, HORIZON)):
-    out = []
-    core = StaticCameraSequence(predictor, config, out.append, skeleton=skeleton)
-    for f in frames:
-        core.add_frame(f)
-    core.finish()
-    return core, out
+    return make_sequence(walk_clips, skeleton)
 
 
 def test_every_frame_comes_out_once_final_in_order_with_a_bounded_buffer(predictor, sequence, skeleton):
@@ -134,23 +107,6 @@ def test_derived_rotations_and_shape_reproduce_the_joints(sequence, skeleton):
 
 
 # ---------------------------------------------------------------- the node over DDS
-def _publish_keypoints(sn, seq, n, period=0.01):
-    from builtin_interfaces.msg import Time
-    from gm_detect.messages import make_keypoints2d
-    from gm_msgs.msg import Keypoints2D
-    from std_msgs.msg import Header
-
-    pub = sn.node.create_publisher(Keypoints2D, "/detections/keypoints2d", 200)
-    assert wait_for(lambda: pub.get_subscription_count() > 0, 60)
-    for i in range(n):
-        ns = i * FRAME_NS
-        h = Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="camera")
-        det = bool(seq.detected[i])
-        pub.publish(make_keypoints2d(h, i, "SIMULATED:test", det, (seq.camera.width, seq.camera.height),
-                                     seq.keypoints_px[i], seq.confidence[i]))
-        time.sleep(period)
-
-
 def test_node_in_mode_static_unknown_publishes_a_final_estimate_per_frame(sequence, tmp_path):
     """4.4 in the node: mode static_unknown, provisional estimates while the stream grows, finals at its end."""
     from gm_msgs.msg import GlobalEstimate
@@ -162,7 +118,7 @@ def test_node_in_mode_static_unknown_publishes_a_final_estimate_per_frame(sequen
         with SpinningNode("test_static_peer") as sn:
             got = []
             sn.node.create_subscription(GlobalEstimate, "/estimator/global", got.append, 500)
-            _publish_keypoints(sn, sequence, n)
+            _publish_keypoints(sn, sequence, range(n))
             assert wait_for(lambda: len({m.frame_index for m in got if m.final}) == n, 60), \
                 (len(got), (tmp_path / "est.log").read_text()[-2000:])
     finally:
@@ -197,7 +153,7 @@ def test_node_in_mode_static_unknown_publishes_pending_frames_final_on_sigint(se
         with SpinningNode("test_static_sigint") as sn:
             got = []
             sn.node.create_subscription(GlobalEstimate, "/estimator/global", got.append, 500)
-            _publish_keypoints(sn, sequence, n)  # fewer than update_frames: nothing is published until the end
+            _publish_keypoints(sn, sequence, range(n))  # fewer than update_frames: nothing is published until the end
             time.sleep(1.0)
             assert got == []
             proc.send_signal(signal.SIGINT)
@@ -211,30 +167,14 @@ def test_node_in_mode_static_unknown_publishes_pending_frames_final_on_sigint(se
 # ---------------------------------------------------------------- gm-run end to end
 @pytest.fixture(scope="module")
 def static_bag(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bag") / "static"
-    r = subprocess.run([sys.executable, "-m", "gm_eval.synth_cli", "--terrain", "flat", "--path", "static",
-                        "--vfov", "90", "--seed", "3", "--duration", "2.5", "--width", "270", "--height", "480",
-                        "--out", str(out)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    return out
+    return synth_static_bag(tmp_path_factory)
 
 
 def test_gm_run_mode_static_unknown_estimates_and_scores_every_frame(static_bag, tmp_path):
     """4.4 end to end: detector -> static-camera regressor -> recorder, scored with 5.6.1; no odometry."""
     from gm_detect.bag import BagReader
 
-    out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(static_bag), "--out", str(out),
-                        "--mode", "static_unknown", "--set", "flush_idle_s=1.0", "--json", str(tmp_path / "s.json")],
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    summary = json.loads((tmp_path / "s.json").read_text())
-    with BagReader(static_bag) as b:
-        n = b.topics()["/camera/image/compressed"].count
-    assert summary["mode"] == "static_unknown" and summary["estimates_final"] == n
-    s = summary["scores"]
-    assert all(s[k] is not None and s[k] >= 0 for k in ("subject_mean_position_error_mm", "fov_error_deg",
-                                                           "root_relative_mpjpe_mm")), (s, summary["score_notes"])
+    _, n, out = gm_run(static_bag, tmp_path, "static_unknown")
     with BagReader(out) as b:
         topics = b.topics()
     assert "/odometry/delta" not in topics and topics["/estimator/global"].count >= n

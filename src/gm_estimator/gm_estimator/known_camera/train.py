@@ -39,15 +39,13 @@ pools are re-synthesised), ``known_camera.pt`` (latest generator, with metadata)
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
+from .. import training_loop as tl
 from ..body.skeleton import SkeletonModel
 from ..static_camera.data import load_motion_clips
 from .data import InputPool, RealMotionPool, clips_for_windows
@@ -132,13 +130,9 @@ def plot_curves(history: list[dict], path: Path, title: str) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="gm-train-known-camera", description=__doc__.split("\n")[0])
-    ap.add_argument("--data", required=True, help="gm-data corpus npz (train split trains; val split validates)")
-    ap.add_argument("--out", required=True, help="output folder")
-    ap.add_argument("--minutes", type=float, default=None, help="training-time budget; stops cleanly")
-    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
-                    help="what --minutes counts: wall-clock time of the training steps or this process' CPU time")
-    ap.add_argument("--epochs", type=int, default=EPOCHS)
-    ap.add_argument("--steps-per-epoch", type=int, default=STEPS_PER_EPOCH)
+    tl.add_run_arguments(ap, data_help="gm-data corpus npz (train split trains; val split validates)",
+                         clock_help="what --minutes counts: wall-clock time of the training steps or this process' "
+                                    "CPU time", epochs=EPOCHS, steps_per_epoch=STEPS_PER_EPOCH)
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--no-motion-disc", action="store_true", help="ablation: no D_Motion (table 3.1 row 3)")
     ap.add_argument("--no-pose-disc", action="store_true", help="ablation: no D_Pose (with --no-motion-disc: only L_rep)")
@@ -151,16 +145,9 @@ def main(argv=None) -> int:
     ap.add_argument("--c-beta", type=float, default=C_BETA)
     ap.add_argument("--val-cameras", type=int, default=VAL_CAMERAS)
     ap.add_argument("--max-clips", type=int, default=None, help="use only the first N training clips (tests)")
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    tl.add_process_arguments(ap)
     a = ap.parse_args(argv)
-    from tqdm import tqdm
-    torch.set_num_threads(a.threads)
-    torch.manual_seed(a.seed)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    command = "python -m gm_estimator.known_camera.train " + " ".join(sys.argv[1:] if argv is None else argv)
+    out, command = tl.start(a, "gm_estimator.known_camera.train", argv)
     use_m, use_p = not a.no_motion_disc, not a.no_pose_disc
     variant = ("L_rep + D_Motion + D_Pose" if use_m and use_p else "L_rep + D_Pose (no D_Motion)" if use_p
                else "L_rep + D_Motion (no D_Pose)" if use_m else "only L_rep")
@@ -170,19 +157,13 @@ def main(argv=None) -> int:
     if a.max_clips:
         train_clips = train_clips[:a.max_clips]
     val_clips = load_motion_clips(a.data, "val")
-    overlap = {c.subject for c in train_clips} & {c.subject for c in val_clips}
-    if overlap:
-        raise SystemExit(f"subjects {sorted(overlap)} are in both splits")
+    tl.check_disjoint_subjects(train_clips, val_clips)
     used = clips_for_windows(train_clips)
-    (out / "data.json").write_text(json.dumps({
-        "train_clips": sorted(c.name for c in used), "val_clips": sorted(c.name for c in clips_for_windows(val_clips)),
-        "train_frames": int(sum(c.num_frames for c in used)),
-        "val_frames": int(sum(c.num_frames for c in clips_for_windows(val_clips)))}, indent=1))
+    tl.write_data_json(out, used, clips_for_windows(val_clips))
     sk = SkeletonModel()
     val_seqs = make_eval_sequences(val_clips, a.val_cameras, VAL_SEED, sk, progress=not a.quiet)
-    ck_path = out / "last.pt"
-    ck = torch.load(ck_path, weights_only=False) if a.resume and ck_path.exists() else None
-    rng = np.random.default_rng(a.seed + (1000 * ck["epoch"] if ck else 0))
+    ck_path, ck = tl.load_checkpoint(out, a.resume)
+    rng = tl.data_rng(a.seed, ck)
     inputs = InputPool(train_clips, a.pool, rng, sk, progress=not a.quiet)
     real = RealMotionPool(train_clips, rng, sk)
     print(f"data: {len(used)} train clips (>= 64 frames), {len(val_seqs)} val sequences, input pool of {a.pool}; "
@@ -192,14 +173,10 @@ def main(argv=None) -> int:
     G, DM, DP = UNetGenerator(cfg), MotionDiscriminator(cfg), PoseDiscriminator(cfg)
     body = BodyDecoder(sk)
     opts = {n: torch.optim.Adam(m.parameters(), lr=LR, betas=ADAM_BETAS) for n, m in (("G", G), ("DM", DM), ("DP", DP))}
-    epoch, elapsed, cpu, history = 0, 0.0, 0.0, []
     if ck:
         for n, m in (("G", G), ("DM", DM), ("DP", DP)):
             m.load_state_dict(ck[n])
             opts[n].load_state_dict(ck["opt_" + n])
-        epoch, elapsed, cpu, history = ck["epoch"], ck["elapsed"], ck["cpu"], ck["history"]
-        torch.set_rng_state(ck["torch_rng"])
-        print(f"resumed at epoch {epoch}, {elapsed / 60:.1f} min trained", flush=True)
     else:
         # Normalisations: G's from 2D input features only; the critics' and the start pose from real motion.
         G.set_input_stats(inputs.features())
@@ -207,26 +184,13 @@ def main(argv=None) -> int:
         G.set_init_pose(rb.local_rot.flatten(0, 1))
         DM.set_stats(motion_features(rb.local_rot, rb.root, rb.joints))
         DP.set_stats(pose_features(rb.local_rot))
+    run = tl.TrainingRun(a.epochs, a.minutes, a.clock, ck)
     print(f"model: {variant}; G {G.num_parameters()} parameters, window {cfg.window} frames", flush=True)
-    budget_s = a.minutes * 60.0 if a.minutes else None
-
-    def used_s() -> float:
-        return cpu if a.clock == "cpu" else elapsed
-
-    def progress() -> float:
-        p = epoch / a.epochs
-        return min(max(p, used_s() / budget_s) if budget_s else p, 1.0)
-
-    stop = budget_s is not None and used_s() >= budget_s
-    while epoch < a.epochs and not stop:
-        acc, n, skipped = {}, 0, 0
-        t0, c0 = time.time(), time.process_time()
-        bar = tqdm(range(a.steps_per_epoch), desc=f"epoch {epoch + 1}", leave=False, disable=a.quiet)
-        for _ in bar:
-            lr = lr_at(progress())
-            for o in opts.values():
-                for g in o.param_groups:
-                    g["lr"] = lr
+    while run.running():
+        skipped = 0
+        for _ in run.steps(a.steps_per_epoch, a.quiet):
+            lr = lr_at(run.progress())
+            tl.set_lr(opts.values(), lr)
             inputs.refresh(a.refresh)
             real.refresh(a.refresh)
             b = inputs.batch(a.batch)
@@ -264,39 +228,24 @@ def main(argv=None) -> int:
                 loss_g = loss_g + DP(fake_p).mean()
             skipped += not _finite_step(opts["G"], G.parameters(), loss_g)
             parts.update(loss_g=loss_g.item(), beta_var=l_beta.item())
-            for k, val in parts.items():
-                acc[k] = acc.get(k, 0.0) + val
-            n += 1
-            bar.set_postfix(rep_px=f"{parts['rep_px1000']:.1f}", wm=f"{parts.get('w_motion', float('nan')):.2f}",
-                            wp=f"{parts.get('w_pose', float('nan')):.2f}")
-            now, cnow = time.time(), time.process_time()
-            elapsed += now - t0
-            cpu += cnow - c0
-            t0, c0 = now, cnow
-            if budget_s and used_s() >= budget_s:
-                stop = True
-                break
-        epoch += 1
+            run.record(parts, rep_px=f"{parts['rep_px1000']:.1f}", wm=f"{parts.get('w_motion', float('nan')):.2f}",
+                       wp=f"{parts.get('w_pose', float('nan')):.2f}")
         G.eval()
         vl = evaluate_model(G, val_seqs)
         G.train()
-        h = {"epoch": epoch, "elapsed_s": elapsed, "cpu_s": cpu, "lr": lr, "skipped_steps": skipped,
-             "train": {k: v / max(n, 1) for k, v in acc.items()}, "val": vl}
-        history.append(h)
-        print(f"epoch {epoch} {elapsed / 60:.1f} min (cpu {cpu / 60:.1f}) L_rep {h['train']['rep_px1000']:.2f} px@1000 "
+        h = run.end_epoch(lr, vl, skipped_steps=skipped)
+        print(f"{run.status()} L_rep {h['train']['rep_px1000']:.2f} px@1000 "
               f"W_m {h['train'].get('w_motion', float('nan')):.3f} W_p {h['train'].get('w_pose', float('nan')):.3f} | "
               f"val translation {vl['translation_mm']:.0f} mm, MPJPE {vl['mpjpe_mm']:.0f} mm, accel "
               f"{vl['accel_mm']:.1f}, reproj {vl['reproj_px']:.1f} px (truth {vl['reproj_true_px']:.1f})"
               + (f", {skipped} non-finite steps skipped" if skipped else ""), flush=True)
-        torch.save({"G": G.state_dict(), "DM": DM.state_dict(), "DP": DP.state_dict(),
-                    **{"opt_" + k: o.state_dict() for k, o in opts.items()}, "epoch": epoch, "elapsed": elapsed,
-                    "cpu": cpu, "history": history, "config": cfg.__dict__, "torch_rng": torch.get_rng_state(),
-                    "variant": variant}, ck_path)
-        G.save(out / "known_camera.pt", meta={"epoch": epoch, "elapsed_s": elapsed, "cpu_s": cpu, "val": vl,
-                                               "variant": variant, "command": command})
-        plot_curves(history, out / "loss_curve.png", f"known-camera generator ({variant})")
-        (out / "history.json").write_text(json.dumps(history, indent=1))
-    print(f"done: {epoch} epochs, {elapsed / 60:.1f} min ({cpu / 60:.1f} CPU min); weights {out / 'known_camera.pt'}")
+        run.save_checkpoint(ck_path, {"G": G.state_dict(), "DM": DM.state_dict(), "DP": DP.state_dict(),
+                                      **{"opt_" + k: o.state_dict() for k, o in opts.items()}},
+                            cfg.__dict__, variant=variant)
+        G.save(out / "known_camera.pt", meta=run.meta(vl, variant=variant, command=command))
+        plot_curves(run.history, out / "loss_curve.png", f"known-camera generator ({variant})")
+        run.write_history(out)
+    run.done(out / "known_camera.pt")
     return 0
 
 

@@ -21,15 +21,14 @@ is re-synthesised), ``static_camera.pt`` (the latest weights, with metadata), ``
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from .. import training_loop as tl
 from ..body.skeleton import SkeletonModel
 from .data import FPS, CameraRanges, ClipCycle, PackedSequence, load_motion_clips, make_sequences, pack, \
     synthesize_sequence
@@ -144,14 +143,10 @@ def plot_curves(history: list[dict], path: Path, title: str) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="gm-train-static-camera", description=__doc__.split("\n")[0])
-    ap.add_argument("--data", required=True, help="gm-data corpus npz (train split used; val split validates)")
-    ap.add_argument("--out", required=True, help="output folder")
-    ap.add_argument("--minutes", type=float, default=None, help="training-time budget; stops cleanly")
-    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
-                    help="what --minutes counts: wall-clock time of the training steps, or this process' CPU "
-                         "time (with one thread: single-core time, fair on a shared machine)")
-    ap.add_argument("--epochs", type=int, default=EPOCHS)
-    ap.add_argument("--steps-per-epoch", type=int, default=STEPS_PER_EPOCH)
+    tl.add_run_arguments(ap, data_help="gm-data corpus npz (train split used; val split validates)",
+                         clock_help="what --minutes counts: wall-clock time of the training steps, or this process' "
+                                    "CPU time (with one thread: single-core time, fair on a shared machine)",
+                         epochs=EPOCHS, steps_per_epoch=STEPS_PER_EPOCH)
     ap.add_argument("--only-fc", action="store_true", help="table 4.2 ablation: no temporal convs, no pooling")
     ap.add_argument("--no-pool", action="store_true", help="ablation: TCNN without global pooling")
     ap.add_argument("--resume", action="store_true")
@@ -159,34 +154,20 @@ def main(argv=None) -> int:
     ap.add_argument("--pool", type=int, default=POOL)
     ap.add_argument("--refresh", type=int, default=REFRESH)
     ap.add_argument("--val-sequences", type=int, default=VAL_SEQUENCES)
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    tl.add_process_arguments(ap)
     a = ap.parse_args(argv)
-    from tqdm import tqdm
-    torch.set_num_threads(a.threads)
-    torch.manual_seed(a.seed)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    command = "python -m gm_estimator.static_camera.train " + " ".join(sys.argv[1:] if argv is None else argv)
+    out, command = tl.start(a, "gm_estimator.static_camera.train", argv)
 
     t_prep = time.time()
     train_clips = load_motion_clips(a.data, "train")
     val_clips = load_motion_clips(a.data, "val")
-    overlap = {c.subject for c in train_clips} & {c.subject for c in val_clips}
-    if overlap:
-        raise SystemExit(f"subjects {sorted(overlap)} are in both splits")
-    (out / "data.json").write_text(json.dumps({
-        "train_clips": sorted(c.name for c in train_clips), "val_clips": sorted(c.name for c in val_clips),
-        "train_frames": int(sum(c.num_frames for c in train_clips)),
-        "val_frames": int(sum(c.num_frames for c in val_clips))}, indent=1))
+    tl.check_disjoint_subjects(train_clips, val_clips)
+    tl.write_data_json(out, train_clips, val_clips)
     sk = SkeletonModel()
     val_seqs = make_sequences(val_clips, a.val_sequences, VAL_SEED, skeleton=sk, progress=not a.quiet)
     val_packed = [pack(s) for s in val_seqs]
-    ck_path = out / "last.pt"
-    resume = a.resume and ck_path.exists()
-    ck = torch.load(ck_path, weights_only=False) if resume else None
-    rng = np.random.default_rng(a.seed + (1000 * ck["epoch"] if ck else 0))
+    ck_path, ck = tl.load_checkpoint(out, a.resume)
+    rng = tl.data_rng(a.seed, ck)
     pool = SequencePool(train_clips, a.pool, rng, sk, progress=not a.quiet)
     print(f"data: {len(train_clips)} train clips, {len(val_clips)} val clips; {a.val_sequences} val sequences, "
           f"pool of {a.pool}; prepared in {time.time() - t_prep:.0f} s", flush=True)
@@ -199,35 +180,18 @@ def main(argv=None) -> int:
         cfg = StaticCameraConfig(global_pool=not a.no_pool)
     model = StaticCameraNet(cfg)
     opt = torch.optim.AdamW(model.parameters(), lr=LR, weight_decay=WEIGHT_DECAY)
-    epoch, elapsed, cpu, history = 0, 0.0, 0.0, []
     if ck:
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
-        epoch, elapsed, cpu, history = ck["epoch"], ck["elapsed"], ck["cpu"], ck["history"]
-        torch.set_rng_state(ck["torch_rng"])
-        print(f"resumed at epoch {epoch}, {elapsed / 60:.1f} min trained", flush=True)
     else:
         model.set_target_stats(pool.targets())
+    run = tl.TrainingRun(a.epochs, a.minutes, a.clock, ck)
     print(f"model: {cfg.name}, {model.num_parameters()} parameters", flush=True)
-    budget_s = a.minutes * 60.0 if a.minutes else None
-
-    def used() -> float:
-        return cpu if a.clock == "cpu" else elapsed
-
-    def progress() -> float:
-        p = epoch / a.epochs
-        return min(max(p, used() / budget_s) if budget_s else p, 1.0)
-
-    stop = budget_s is not None and used() >= budget_s
     model.train()
-    while epoch < a.epochs and not stop:
-        acc, n = {}, 0
-        t0, c0 = time.time(), time.process_time()
-        bar = tqdm(range(a.steps_per_epoch), desc=f"epoch {epoch + 1}", leave=False, disable=a.quiet)
-        for _ in bar:
-            lr = lr_at(progress())
-            for g in opt.param_groups:
-                g["lr"] = lr
+    while run.running():
+        for _ in run.steps(a.steps_per_epoch, a.quiet):
+            lr = lr_at(run.progress())
+            tl.set_lr([opt], lr)
             pool.refresh(a.refresh)
             k = int(pool.rng.integers(WINDOWS[0], WINDOWS[1] + 1))
             feat, targ = pool.batch(a.batch, k, cfg)
@@ -236,35 +200,19 @@ def main(argv=None) -> int:
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), GRAD_CLIP)
             opt.step()
-            for key, val in parts.items():
-                acc[key] = acc.get(key, 0.0) + val
-            n += 1
-            bar.set_postfix(loss=f"{parts['loss']:.1f}", root_mm=f"{1e3 * parts['root_l1_m']:.0f}",
-                            view=f"{parts['view_l1']:.1f}")
-            now, cnow = time.time(), time.process_time()
-            elapsed += now - t0
-            cpu += cnow - c0
-            t0, c0 = now, cnow
-            if budget_s and used() >= budget_s:
-                stop = True
-                break
-        epoch += 1
+            run.record(parts, loss=f"{parts['loss']:.1f}", root_mm=f"{1e3 * parts['root_l1_m']:.0f}",
+                       view=f"{parts['view_l1']:.1f}")
         vl = validate(model, val_seqs, val_packed)
-        h = {"epoch": epoch, "elapsed_s": elapsed, "cpu_s": cpu, "lr": lr,
-             "train": {key: val / max(n, 1) for key, val in acc.items()}, "val": vl}
-        history.append(h)
-        print(f"epoch {epoch} {elapsed / 60:.1f} min (cpu {cpu / 60:.1f}) train {h['train']['loss']:.2f} "
+        h = run.end_epoch(lr, vl)
+        print(f"{run.status()} train {h['train']['loss']:.2f} "
               f"val {vl['val_loss']:.2f}: translation {vl['translation_mm']:.0f} mm, FoV {vl['fov_deg']:.2f}, "
               f"pitch {vl['pitch_deg']:.2f}, roll {vl['roll_deg']:.2f} deg, height {vl['camera_height_mm']:.0f} mm, "
               f"MPJPE {vl['mpjpe_mm']:.0f} mm", flush=True)
-        torch.save({"model": model.state_dict(), "opt": opt.state_dict(), "epoch": epoch, "elapsed": elapsed,
-                    "cpu": cpu, "history": history, "config": cfg.__dict__, "torch_rng": torch.get_rng_state()},
-                   ck_path)
-        model.save(out / "static_camera.pt", meta={"epoch": epoch, "elapsed_s": elapsed, "cpu_s": cpu,
-                                                   "val": vl, "command": command})
-        plot_curves(history, out / "loss_curve.png", f"static-camera regressor ({cfg.name})")
-        (out / "history.json").write_text(json.dumps(history, indent=1))
-    print(f"done: {epoch} epochs, {elapsed / 60:.1f} min ({cpu / 60:.1f} CPU min); weights {out / 'static_camera.pt'}")
+        run.save_checkpoint(ck_path, {"model": model.state_dict(), "opt": opt.state_dict()}, cfg.__dict__)
+        model.save(out / "static_camera.pt", meta=run.meta(vl, command=command))
+        plot_curves(run.history, out / "loss_curve.png", f"static-camera regressor ({cfg.name})")
+        run.write_history(out)
+    run.done(out / "static_camera.pt")
     return 0
 
 
