@@ -147,6 +147,15 @@ def test_a_window_without_any_person_is_emitted_without_a_body_and_restarts(mode
     assert out[0].restart
 
 
+def test_a_frame_no_window_reaches_is_final_with_a_window_id_not_zero(model):
+    """Window id 0 marks the node's provisional estimates (live mode); a lone frame the chain ends on
+    (a stream of one frame, or a frame before a restart) is final in an unoptimised window of its own."""
+    frames, deltas, _ = walk_scene(24, seed=4)
+    out, reports, _ = _run_sliding(model, frames[:1], deltas, window_frames=8, stride_frames=4, iterations=1)
+    assert [o.frame_index for o in out] == [0] and reports == []
+    assert out[0].final and out[0].window_id >= 1
+
+
 def test_static_known_camera_keeps_the_given_extrinsic_and_focal(model):
     """HuMoR's setting (issue 8 item 7): camera fixed from CameraInfo and a given extrinsic."""
     from gm_estimator.geometry import matrix_to_quat

@@ -164,6 +164,8 @@ class SlidingWindowEstimator:
         elif n >= 2:
             self._run_window(start, n, last=True)
         else:
+            if self.prev is None:  # frames no window will reach: their own (unoptimised) window id, never
+                self.window_id += 1  # 0, which marks the node's provisional estimates
             self._emit_range(self.pending_from, len(self.frames), None, start)
         self.frames.clear()
         self.deltas.clear()
@@ -175,6 +177,7 @@ class SlidingWindowEstimator:
         self.prev = None
         self.prev_meta = (0, False)
         self.restart = True
+        self.window_id += 1  # an unoptimised window of its own (window id 0 marks provisional estimates)
         self._emit_range(self.pending_from, len(self.frames), None, self.pending_from)
         self.frames.clear()
         self.deltas.clear()
