@@ -9,6 +9,21 @@ import time
 from gm_eval.spinning import SpinningNode as _SpinningNode
 
 
+FRESH_DOMAIN_FIRST, FRESH_DOMAIN_COUNT = 200, 30  # beside conftest's per-process domains (50..199)
+_fresh = [0]
+
+
+def fresh_domain_env() -> dict:
+    """The environment with a ROS_DOMAIN_ID no earlier graph of this test process used. A whole graph
+    started by a test (gm-run, gm-live) gets one: DDS discovery remembers the nodes of a graph that just
+    ended for a while, and a player or camera sim that waits for subscribers and publishers would count
+    those ghosts and start before the new graph is listening."""
+    _fresh[0] += 1
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(FRESH_DOMAIN_FIRST + (os.getpid() + _fresh[0]) % FRESH_DOMAIN_COUNT)
+    return env
+
+
 def ros_param_args(params: dict) -> list[str]:
     args = ["--ros-args"]
     for k, v in params.items():

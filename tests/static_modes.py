@@ -12,7 +12,7 @@ from gm_estimator.estimator.observations import FrameObservation
 from gm_estimator.static_camera.data import ClipCycle, synthesize_sequence
 from gm_estimator.static_camera.streaming import StaticCameraSequence, StaticModeConfig
 
-from .rosproc import wait_for
+from .rosproc import fresh_domain_env, wait_for
 
 FRAME_NS = 33_333_333  # 30 fps stamps
 UPDATE, HORIZON = 20, 60  # small, so a 200-frame stream runs into the horizon several times
@@ -85,7 +85,7 @@ def gm_run(bag, tmp_path, mode):
     out = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(bag), "--out", str(out),
                         "--mode", mode, "--set", "flush_idle_s=1.0", "--json", str(tmp_path / "s.json")],
-                       capture_output=True, text=True, timeout=600)
+                       capture_output=True, text=True, timeout=600, env=fresh_domain_env())
     assert r.returncode == 0, r.stderr[-3000:]
     summary = json.loads((tmp_path / "s.json").read_text())
     with BagReader(bag) as b:

@@ -7,6 +7,7 @@ import sys
 import pytest
 
 from gm_detect.bag import BagReader
+from ..rosproc import fresh_domain_env
 
 FAST = ["--set", "window_frames=20", "--set", "stride_frames=10", "--set", "iterations=8",
         "--set", "refine_iterations=2", "--set", "max_refinements=1", "--set", "flush_idle_s=1.0"]
@@ -28,7 +29,7 @@ def complete_run(tiny_bag, tmp_path_factory):
     out = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(tiny_bag), "--out", str(out),
                         "--variant", "complete", "--json", str(tmp_path / "s.json"), *FAST],
-                       capture_output=True, text=True, timeout=600)
+                       capture_output=True, text=True, timeout=600, env=fresh_domain_env())
     assert r.returncode == 0, r.stderr[-3000:]
     return out, json.loads((tmp_path / "s.json").read_text())
 
@@ -58,7 +59,7 @@ def test_gm_run_refuses_fixed_ground_with_z_traversal_weights(tiny_bag, tmp_path
     from gm_estimator.cvae.rollout import DEFAULT_WEIGHTS
     r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(tiny_bag), "--out", str(tmp_path / "o"),
                         "--variant", "fixed_ground", "--set", f"weights={DEFAULT_WEIGHTS}"],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=120, env=fresh_domain_env())
     assert r.returncode == 2 and "fixed-ground" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 

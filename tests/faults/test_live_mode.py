@@ -10,6 +10,7 @@ import numpy as np
 from gm_detect.bag import BagReader
 
 from .live_graph import SAMPLE_BAG
+from ..rosproc import fresh_domain_env
 
 LATENCY_TARGET_S = 2.0  # image stamp -> first global estimate (issue 10)
 
@@ -18,7 +19,7 @@ def test_gm_live_on_a_camera_sim_stream(tmp_path):
     out, logs = tmp_path / "live", tmp_path / "logs"
     r = subprocess.run([sys.executable, "-m", "gm_eval.live", "--camera-sim", SAMPLE_BAG, "--detector", "simulated",
                         "--sim-output", "compressed", "--record", str(out), "--log-dir", str(logs)],
-                       capture_output=True, text=True, timeout=300)
+                       capture_output=True, text=True, timeout=300, env=fresh_domain_env())
     assert r.returncode == 0, r.stderr[-3000:]
     est, diag = [], {}
     with BagReader(out) as b:

@@ -16,7 +16,7 @@ import pytest
 from gm_estimator.geometry import matrix_to_quat, quat_to_matrix
 from gm_estimator.known_camera import known_camera_predictor, load_known_camera_regressor, predict_known
 
-from ..rosproc import SpinningNode, start_node, stop, wait_for
+from ..rosproc import fresh_domain_env, SpinningNode, start_node, stop, wait_for
 from ..static_modes import HORIZON, STREAM_FRAMES, UPDATE, gm_run, make_sequence, synth_static_bag
 from ..static_modes import frames as _frames
 from ..static_modes import publish_keypoints as _publish_keypoints
@@ -243,6 +243,6 @@ def test_gm_run_static_known_needs_the_camera_for_a_bag_without_ground_truth(sta
     pose = "--set=camera_pose=[0.0,-4.0,1.5,-0.6,0.0,0.0,0.8]"
     for extra, text in (([], "camera_pose"), ([pose], "focal_px")):
         r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(bag), "--out", str(tmp_path / "o"),
-                            "--mode", "static_known", *extra], capture_output=True, text=True, timeout=120)
+                            "--mode", "static_known", *extra], capture_output=True, text=True, timeout=120, env=fresh_domain_env())
         assert r.returncode == 2 and r.stderr.startswith("gm-run: error:") and text in r.stderr, r.stderr
         assert "/gt/camera_pose" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

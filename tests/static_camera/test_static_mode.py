@@ -15,7 +15,7 @@ import pytest
 from gm_estimator.static_camera.articulation import articulate, fk_error_m
 from gm_estimator.static_camera.streaming import static_unknown_predictor
 
-from ..rosproc import SpinningNode, start_node, stop, wait_for
+from ..rosproc import fresh_domain_env, SpinningNode, start_node, stop, wait_for
 from ..static_modes import HORIZON, STREAM_FRAMES, UPDATE, gm_run, make_sequence, synth_static_bag
 from ..static_modes import frames as _frames
 from ..static_modes import publish_keypoints as _publish_keypoints
@@ -185,5 +185,5 @@ def test_gm_run_static_mode_refuses_cvae_options(static_bag, tmp_path):
     for extra, text in ((["--variant", "complete"], "--variant"), (["--set", "window_frames=20"], "window_frames")):
         r = subprocess.run([sys.executable, "-m", "gm_eval.run", "--bag", str(static_bag), "--out",
                             str(tmp_path / "o"), "--mode", "static_unknown", *extra],
-                           capture_output=True, text=True, timeout=120)
+                           capture_output=True, text=True, timeout=120, env=fresh_domain_env())
         assert r.returncode == 2 and r.stderr.startswith("gm-run: error:") and text in r.stderr, r.stderr
