@@ -46,14 +46,13 @@ from gm_msgs.msg import (BiasTarget, CameraDelta, CameraDeltaArray, FocalEstimat
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..body.topology import NUM_BLAZEPOSE
 from ..cvae.rollout import load_pretrained
 from ..diagnostics import Diagnostics
 from ..ros_runtime import declare, run_main
 from .config import DESCRIPTIONS, SCHEDULES, VARIANTS, EstimatorConfig
 from .observations import FrameObservation
 from .pairing import FramePairer
-from .ros_messages import (bias_target_msg, delta_from_msg, frame_from_msgs, global_estimate_msg, markers_msg,
+from .ros_messages import (bias_target_msg, checked_frame, delta_from_msg, global_estimate_msg, markers_msg,
                            stamp_ns)
 from .sliding import focal_usable_as_prior
 from .sliding import BiasRequest, FrameEstimate, SlidingWindowEstimator, WindowReport
@@ -225,24 +224,7 @@ class EstimatorNode(Node):
             self.last_frame_time = time.monotonic()
 
     def _frame(self, p) -> FrameObservation:
-        kp = p.keypoints
-        if kp.person_detected and len(kp.u) and not (len(kp.u) == len(kp.v) == len(kp.confidence) == NUM_BLAZEPOSE):
-            self.diag.degrade("malformed_detection", f"frame {p.frame_index}: {len(kp.u)}/{len(kp.v)}/"
-                              f"{len(kp.confidence)} u/v/confidence values, expected {NUM_BLAZEPOSE}: used as a "
-                              "frame without a person")
-            self.diag.count("frames_without_person")
-            return FrameObservation.empty(p.frame_index, stamp_ns(kp.header.stamp),
-                                          (int(kp.image_width), int(kp.image_height)))
-        if kp.person_detected and not len(kp.u):
-            self.diag.degrade("empty_detection", f"frame {p.frame_index}: person_detected with no landmarks: used "
-                              "as a frame without a person")
-        f = frame_from_msgs(kp, p.pose)
-        if f.repaired_values:
-            self.diag.degrade("non_finite_values", f"frame {f.frame_index}: {f.repaired_values} landmarks with "
-                              "NaN/inf values were given confidence 0", n=f.repaired_values)
-        if not f.person_detected:
-            self.diag.count("frames_without_person")
-        return f
+        return checked_frame(p.keypoints, p.pose, self.diag)
 
     def _on_focal(self, msg):
         if focal_usable_as_prior(msg.focal_px, msg.rel_std, msg.pairs_used):

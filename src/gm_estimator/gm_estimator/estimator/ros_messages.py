@@ -5,7 +5,7 @@ import array
 
 import numpy as np
 
-from ..body.topology import JOINT_NAMES, PARENTS
+from ..body.topology import JOINT_NAMES, NUM_BLAZEPOSE, PARENTS
 from ..geometry import matrix_to_quat, quat_to_matrix, vfov_from_focal
 from ..stamps import ns_from_stamp as stamp_ns  # noqa: F401 (the nodes import it from here)
 from ..stamps import sec_nanosec
@@ -36,6 +36,29 @@ def frame_from_msgs(kp, pose) -> FrameObservation:
         xyz, lc = np.asarray(pose.xyz, np.float64), np.asarray(pose.confidence, np.float64)
     return FrameObservation.make(kp.frame_index, st, size, uv, np.asarray(kp.confidence, np.float64), xyz, lc)
 
+
+
+def checked_frame(kp, pose, diag) -> FrameObservation:
+    """``frame_from_msgs`` for a node: malformed detections (u/v/confidence of other lengths than the 33
+    BlazePose landmarks) and empty ones become frames without a person, NaN/inf landmarks get confidence
+    0; each case is reported on ``diag`` (gm_estimator.diagnostics.Diagnostics), so nothing bad stops a node."""
+    if kp.person_detected and len(kp.u) and not (len(kp.u) == len(kp.v) == len(kp.confidence) == NUM_BLAZEPOSE):
+        diag.degrade("malformed_detection", f"frame {kp.frame_index}: {len(kp.u)}/{len(kp.v)}/"
+                     f"{len(kp.confidence)} u/v/confidence values, expected {NUM_BLAZEPOSE}: used as a "
+                     "frame without a person")
+        diag.count("frames_without_person")
+        return FrameObservation.empty(kp.frame_index, stamp_ns(kp.header.stamp),
+                                      (int(kp.image_width), int(kp.image_height)))
+    if kp.person_detected and not len(kp.u):
+        diag.degrade("empty_detection", f"frame {kp.frame_index}: person_detected with no landmarks: used "
+                     "as a frame without a person")
+    f = frame_from_msgs(kp, pose)
+    if f.repaired_values:
+        diag.degrade("non_finite_values", f"frame {f.frame_index}: {f.repaired_values} landmarks with "
+                     "NaN/inf values were given confidence 0", n=f.repaired_values)
+    if not f.person_detected:
+        diag.count("frames_without_person")
+    return f
 
 def delta_from_msg(m) -> OdometryDelta:
     q = m.rotation

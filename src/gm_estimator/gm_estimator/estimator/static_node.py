@@ -54,13 +54,13 @@ import torch
 from gm_msgs.msg import GlobalEstimate, Keypoints2D
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from ..body.topology import NUM_BLAZEPOSE, NUM_JOINTS
+from ..body.topology import NUM_JOINTS
 from ..diagnostics import Diagnostics
 from ..ros_runtime import declare
 from ..static_camera import streaming
 from ..static_camera.streaming import RunReport, StaticCameraSequence, StaticModeConfig
 from .observations import FrameObservation
-from .ros_messages import frame_from_msgs, global_estimate_msg, markers_msg, stamp_ns
+from .ros_messages import checked_frame, global_estimate_msg, markers_msg, stamp_ns
 from .sliding import FrameEstimate
 
 STATIC_MODES = ("static_unknown", "static_known")
@@ -323,22 +323,7 @@ class StaticModeRunner:
 
     def _frame(self, kp) -> FrameObservation:
         """Keypoints2D -> FrameObservation; malformed or empty detections become frames without a person."""
-        size = (int(kp.image_width), int(kp.image_height))
-        if kp.person_detected and len(kp.u) and not (len(kp.u) == len(kp.v) == len(kp.confidence) == NUM_BLAZEPOSE):
-            self.diag.degrade("malformed_detection", f"frame {kp.frame_index}: {len(kp.u)}/{len(kp.v)}/"
-                              f"{len(kp.confidence)} u/v/confidence values, expected {NUM_BLAZEPOSE}: used as a "
-                              "frame without a person")
-            return FrameObservation.empty(kp.frame_index, stamp_ns(kp.header.stamp), size)
-        if kp.person_detected and not len(kp.u):
-            self.diag.degrade("empty_detection", f"frame {kp.frame_index}: person_detected with no landmarks: used "
-                              "as a frame without a person")
-        f = frame_from_msgs(kp, None)
-        if f.repaired_values:
-            self.diag.degrade("non_finite_values", f"frame {f.frame_index}: {f.repaired_values} landmarks with "
-                              "NaN/inf values were given confidence 0", n=f.repaired_values)
-        if not f.person_detected:
-            self.diag.count("frames_without_person")
-        return f
+        return checked_frame(kp, None, self.diag)
 
     def _check_idle(self):
         if self.last_frame_time is not None and time.monotonic() - self.last_frame_time >= self.flush_idle_s:
