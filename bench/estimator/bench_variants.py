@@ -73,6 +73,12 @@ def run_variant(out: Path, bag: Path, variant: str, sets: list[str], tag: str = 
     return json.loads(js.read_text())
 
 
+def _metric_cells(rs: list[dict]) -> list[str]:
+    """Means of METRICS over the records' scores (None = not applicable), formatted; "-" where none."""
+    means = [np.nanmean([np.nan if r["scores"][m] is None else r["scores"][m] for r in rs]) for m in METRICS]
+    return ["-" if not np.isfinite(x) else f"{x:.1f}" for x in means]
+
+
 def table(records: list[dict], key: str, values: list[str], variants: list[str]) -> str:
     lines = [f"| variant | {key} | " + " | ".join(SHORT) + " | runs |", "|---" * (len(SHORT) + 3) + "|"]
     for v in variants:
@@ -80,9 +86,7 @@ def table(records: list[dict], key: str, values: list[str], variants: list[str])
             rs = [r for r in records if r["variant"] == v and r[key] == val and r.get("scores")]
             if not rs:
                 continue
-            means = [np.nanmean([np.nan if r["scores"][m] is None else r["scores"][m] for r in rs]) for m in METRICS]
-            cells = ["-" if not np.isfinite(x) else f"{x:.1f}" for x in means]
-            lines.append(f"| {v} | {val} | " + " | ".join(cells) + f" | {len(rs)} |")
+            lines.append(f"| {v} | {val} | " + " | ".join(_metric_cells(rs)) + f" | {len(rs)} |")
     return "\n".join(lines)
 
 
@@ -97,10 +101,8 @@ def schedule_table(records: list[dict], schedules: list[str]) -> str:
         rs = [r for r in records if r.get("schedule") == sch and r.get("scores")]
         if not rs:
             continue
-        means = [np.nanmean([np.nan if r["scores"][m] is None else r["scores"][m] for r in rs]) for m in METRICS]
         extra = [np.nanmean([np.nan if r.get(k) is None else r[k] for r in rs]) for k in REFINEMENT]
-        cells = ["-" if not np.isfinite(x) else f"{x:.1f}" for x in means]
-        cells += [f"{extra[0]:.2f}", f"{100 * extra[1]:.0f} %", f"{extra[2]:.2f}"]
+        cells = _metric_cells(rs) + [f"{extra[0]:.2f}", f"{100 * extra[1]:.0f} %", f"{extra[2]:.2f}"]
         lines.append(f"| {sch} | " + " | ".join(cells) + f" | {len(rs)} |")
     return "\n".join(lines)
 

@@ -163,9 +163,8 @@ class EstimatorNode(Node):
         self.windows = 0
         self.errors = 0
         self.told_cvae_only = False
-        self.seen_deltas: set[int] = set()
         # Newest frame_b of an unbiased delta: odometry works in frame order, so a frame at or before it
-        # that has no delta was skipped (live decimation) and waiting for it would only add latency.
+        # has its delta, or odometry skipped it (live decimation) and waiting would only add latency.
         self.newest_delta_b = -1
         self.first_frame_seen = False  # the first frame of a stream has no delta to wait for
         self.held: list = []  # worker: frames waiting for their unbiased odometry delta
@@ -333,7 +332,6 @@ class EstimatorNode(Node):
                 elif kind == "focal":
                     self.estimator.set_focal_prior(*item)
                 elif kind == "delta":
-                    self.seen_deltas.add(int(item.frame_b))
                     self.newest_delta_b = max(self.newest_delta_b, int(item.frame_b))
                     self._guarded(lambda: self.estimator.add_delta(item))
                 elif kind == "finish":
@@ -346,14 +344,12 @@ class EstimatorNode(Node):
                 while held and not (self.known_intrinsics and self.config.focal_px <= 0):
                     f, t_in = held[0]
                     waiting = (self.config.use_odometry and self.sub_delta.get_publisher_count() > 0
-                               and int(f.frame_index) not in self.seen_deltas
                                and int(f.frame_index) > self.newest_delta_b and self.first_frame_seen
                                and time.monotonic() - t_in < self.delta_wait_s)
                     if waiting:
                         break
                     held.pop(0)
                     self.first_frame_seen = True
-                    self.seen_deltas.discard(int(f.frame_index) - 1)
                     lag = self._lag_s(f, t_in)
                     self.diag.set("lag_s", round(lag, 3))
                     if self.max_lag_s > 0 and lag > self.max_lag_s:

@@ -50,11 +50,7 @@ class WindowOdometry:
     translation: torch.Tensor
     rot_valid: torch.Tensor
     trans_known: torch.Tensor
-    static: Optional[torch.Tensor] = None
-
-    def __post_init__(self):
-        if self.static is None:
-            self.static = torch.zeros_like(self.rot_valid)
+    static: torch.Tensor
 
     @classmethod
     def from_deltas(cls, frame_indices: Sequence[int], deltas: Sequence[OdometryDelta]) -> "WindowOdometry":
