@@ -8,7 +8,8 @@ from gm_estimator.body.skeleton import SkeletonModel
 from gm_estimator.cvae import data as D
 from gm_estimator.cvae.model import CVAEConfig, MotionCVAE
 from gm_estimator.cvae.rollout import DEFAULT_WEIGHTS, encode_sequence, load_pretrained, rollout, sample_prior
-from gm_estimator.cvae.train import normalization_stats, window_loss
+from gm_estimator.body.topology import FOOT_JOINTS
+from gm_estimator.cvae.train import foot_velocity, heading_joints, normalization_stats, window_loss
 
 torch.set_num_threads(1)
 TINY = CVAEConfig(latent=8, enc_hidden=32, dec_hidden=48, dec_layers=2)
@@ -81,6 +82,43 @@ def test_short_training_lowers_loss(clip):
         opt.step()
     l1, _ = window_loss(m, sk, batch, 0.0, 1e-3, sample_z=False)
     assert l1.item() < 0.7 * l0.item(), (l0.item(), l1.item())
+
+
+def _true_foot_velocity(clip, fixed_ground=False):
+    # add_features shifts a fixed-ground clip in place: featurise a fresh one, not the shared fixture
+    c = D.add_features(D._from_motion(procedural.walk(duration=3.0, turn_rate=0.3, seed=1).to_motion()),
+                       fixed_ground=True) if fixed_ground else clip
+    sk = SkeletonModel()
+    x = c.feat[None]
+    beta = c.beta[None]
+    xi, xo = x[:, :-1], x[:, 1:]
+    v = foot_velocity(sk, beta, xi, xo, heading_joints(sk, beta, xi), heading_joints(sk, beta, xo), fixed_ground)
+    jv = xo[..., ego.FEATURE_SLICES["joint_vel"]].reshape(1, -1, 24, 3)[:, :, list(FOOT_JOINTS)]
+    return v, jv
+
+
+@pytest.mark.parametrize("fixed_ground", [False, True])
+def test_foot_velocity_of_true_states_is_the_feet_world_velocity(clip, fixed_ground):
+    """The contact-velocity regulariser (HuMoR) sees the feet's world velocity: on true states, the
+    velocity rebuilt from FK, root velocity and yaw rate equals the features' own joint velocities."""
+    v, jv = _true_foot_velocity(clip, fixed_ground)
+    assert jv.abs().max() > 0.5  # the procedural walk's feet do move
+    torch.testing.assert_close(v, jv, atol=1e-3, rtol=0)
+
+
+def test_contact_velocity_term_penalises_a_sliding_planted_foot(tiny, clip):
+    """Shifting every decoded root velocity sideways makes planted feet slide: the term grows."""
+    sk = SkeletonModel()
+    batch = D.WindowSampler([clip], 8, seed=0).sample(4)
+    torch.manual_seed(0)
+    _, base = window_loss(tiny, sk, batch, 0.0, 1e-3, sample_z=False)
+    slid = dict(batch)
+    f = batch["feat"].clone()
+    f[:, :, ego.FEATURE_SLICES["trans_vel"].start] += 1.0  # +1 m/s to the right, input and target alike
+    slid["feat"] = f
+    _, moved = window_loss(tiny, sk, slid, 0.0, 1e-3, sample_z=False)
+    assert batch["contact"].sum() > 0
+    assert moved["contact_vel"] > base["contact_vel"] + 1.0
 
 
 def test_fixed_ground_mismatch_raises(tiny, clip):

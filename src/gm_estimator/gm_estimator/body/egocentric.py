@@ -86,7 +86,7 @@ heading_angle = yaw_angle
 _rot_z = rot_z
 
 
-def _rotate_z(angle: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+def rotate_z(angle: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Rz(angle) @ v for v (..., 3) and angle broadcastable to v[..., 0]; cheaper than a matmul."""
     c, s = torch.cos(angle), torch.sin(angle)
     x, y = v[..., 0], v[..., 1]
@@ -172,13 +172,13 @@ def egocentrize(root_rot: torch.Tensor, root_trans: torch.Tensor, local_rot: tor
     root_pr = _rot_z(-phi) @ R
     dphi = _wrap(phi[..., 1:] - phi[..., :-1]) * fps
     dt = t[..., 1:, :] - t[..., :-1, :]
-    trans_vel = _rotate_z(-phi[..., :-1], dt) * fps
+    trans_vel = rotate_z(-phi[..., :-1], dt) * fps
     joints_rel = joint_vel = None
     if joints is not None:
         j = joints.to(cd)
         rel = j[..., 1:, 1:, :] - j[..., 1:, :1, :]
-        joints_rel = _rotate_z(-phi[..., 1:, None], rel)
-        joint_vel = _rotate_z(-phi[..., :-1, None], j[..., 1:, :, :] - j[..., :-1, :, :]) * fps
+        joints_rel = rotate_z(-phi[..., 1:, None], rel)
+        joint_vel = rotate_z(-phi[..., :-1, None], j[..., 1:, :, :] - j[..., :-1, :, :]) * fps
     o = lambda x: None if x is None else x.to(out_dtype)  # noqa: E731
     return EgoState(
         dphi=o(dphi), root_pr=o(root_pr[..., 1:, :, :]), local_rot=local_rot[..., 1:, :, :, :],
@@ -214,7 +214,7 @@ def deegocentrize(initial: Optional[InitialState], ego: EgoState, *,
     phi0 = heading_angle(R0)
     phi = phi0[..., None] + torch.cumsum(ego.dphi.to(cd), dim=-1) / ego.fps  # (..., T-1)
     phi_prev = torch.cat([phi0[..., None], phi[..., :-1]], dim=-1)
-    step = _rotate_z(phi_prev, ego.trans_vel.to(cd)) / ego.fps  # world displacement per frame
+    step = rotate_z(phi_prev, ego.trans_vel.to(cd)) / ego.fps  # world displacement per frame
     t = t0[..., None, :] + torch.cumsum(step, dim=-2)
     if ego.fixed_ground:
         t = torch.cat([t[..., :2], ego.root_height.to(cd)[..., None]], dim=-1)
@@ -278,5 +278,5 @@ def from_features(feat: torch.Tensor, fps: float = DEFAULT_FPS, *, fixed_ground:
 __all__ = [
     "EgoState", "InitialState", "egocentrize", "deegocentrize", "to_features", "from_features",
     "feature_size", "FEATURE_SLICES", "FEATURE_SIZE", "FEATURE_SIZE_NO_JOINTS", "heading_angle",
-    "matrix_to_6d", "rot6d_to_matrix", "NUM_LOCAL",
+    "matrix_to_6d", "rot6d_to_matrix", "NUM_LOCAL", "rotate_z",
 ]

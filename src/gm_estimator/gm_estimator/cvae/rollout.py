@@ -196,7 +196,7 @@ def encode_tracking(model: MotionCVAE, x0_features: torch.Tensor, initial: ego.I
         tgt = target_features[:, t].clone()
         dphi = ego._wrap(h_tgt[:, t] - heading) * fps
         tgt[:, S["dphi"]] = dphi[:, None]
-        vel = ego._rotate_z(-heading, target_root_trans[:, t] - root) * fps
+        vel = ego.rotate_z(-heading, target_root_trans[:, t] - root) * fps
         if fixed:  # HuMoR ground: the z slot is the absolute root height, not a velocity
             vel = torch.cat([vel[:, :2], target_root_trans[:, t, 2:3]], -1)
         tgt[:, S["trans_vel"]] = vel
@@ -206,10 +206,10 @@ def encode_tracking(model: MotionCVAE, x0_features: torch.Tensor, initial: ego.I
         # integrate the decoded step exactly as Phi' does
         dec = x[:, S["trans_vel"]]
         if fixed:
-            step = ego._rotate_z(heading, torch.cat([dec[:, :2], torch.zeros_like(dec[:, 2:])], -1)) / fps
+            step = ego.rotate_z(heading, torch.cat([dec[:, :2], torch.zeros_like(dec[:, 2:])], -1)) / fps
             root = torch.cat([(root + step)[:, :2], dec[:, 2:3]], -1)
         else:
-            root = root + ego._rotate_z(heading, dec) / fps
+            root = root + ego.rotate_z(heading, dec) / fps
         heading = heading + x[:, S["dphi"]][:, 0] / fps
     return torch.stack(zs, 1)
 

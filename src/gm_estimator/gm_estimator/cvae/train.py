@@ -5,11 +5,19 @@ Loss per decoded frame (means over batch and time):
   joint  = mean ||FK_heading(x_hat) - joints_rel(x)||^2 / JOINT_SCALE_M^2   (23 joints, heading frame)
   kl     = KL(q(z|x_{t-1},x_t) || p(z|x_{t-1}))  summed over latent dims, weight annealed 0 -> KL_WEIGHT
   bce    = contact BCE (2 feet) + step-plane BCE (+ the frame-0 state head on the true states)
+  cvel   = mean_{t,foot} w_t ||v_foot,t||^2 / CONTACT_VEL_SCALE^2, the world velocity of the decoded foot
+           (FK of the decoded rotations, root velocity and yaw rate against the decoder's input state),
+           w_t = max(true contact label, predicted contact probability (no gradient into the head)):
+           HuMoR's contact-velocity regulariser, so a foot the model puts down stays down in rollouts
 Scheduled sampling (HuMoR): the decoder's previous state is the ground truth for the first
 TF_FRACTION of training, then each sample of the batch uses its own prediction with a probability
 rising linearly to 1 at SS_END_FRACTION, and own predictions only after that. Gradients flow through
 the chain. "Progress" is the larger of epoch/epochs and elapsed/minutes, so a --minutes budget runs
 the whole schedule.
+
+``--finetune WEIGHTS`` starts from a trained model and runs only the schedule's own-prediction tail
+(progress SS_END_FRACTION .. 1: own predictions, full KL weight, the cosine learning rate from there
+down), e.g. to add a loss term to a shipped model in minutes instead of retraining it.
 
 ``--fixed-ground`` trains the HuMoR / thesis-chapter-3 variant (thesis table 5.1 "fixed_ground", no
 z-traversal): the z slot of the root velocity carries the absolute root height above the clip's start
@@ -28,8 +36,9 @@ import numpy as np
 import torch
 import torch.nn.functional as Fnn
 
-from ..body.egocentric import FEATURE_SLICES, NUM_LOCAL, from_features
+from ..body.egocentric import FEATURE_SLICES, NUM_LOCAL, from_features, rotate_z
 from ..body.skeleton import SkeletonModel
+from ..body.topology import FOOT_JOINTS
 from . import data as D
 from .model import CVAEConfig, MotionCVAE, kl_gaussians
 
@@ -46,6 +55,8 @@ W_JOINT = 1.0
 W_CONTACT = 0.1
 W_PLANE = 0.1
 W_STATE_HEAD = 0.05
+W_CONTACT_VEL = 0.1
+CONTACT_VEL_SCALE = 0.3  # m/s: the contact label's own speed threshold (contacts.C_FC)
 TF_FRACTION = 0.2      # teacher forcing only
 SS_END_FRACTION = 0.55  # own predictions only from here on
 VAL_BATCH = 128
@@ -63,6 +74,23 @@ def heading_joints(sk: SkeletonModel, beta: torch.Tensor, feats: torch.Tensor) -
     return j[:, :, 1:] - j[:, :, :1]
 
 
+def foot_velocity(sk: SkeletonModel, beta: torch.Tensor, x_in: torch.Tensor, x_out: torch.Tensor,
+                  j_in: torch.Tensor, j_out: torch.Tensor, fixed_ground: bool, fps: float = D.FPS) -> torch.Tensor:
+    """World velocity of the two foot joints from a decoder input state to its output, (B, T, 2, 3) m/s in
+    the input frame's heading frame: root velocity + the yaw-rotated change of the heading-frame foot.
+
+    x_in, x_out (B, T, F) features; j_in, j_out (B, T, 23, 3) their heading_joints (pelvis-relative).
+    fixed_ground: the z slot of trans_vel is the absolute root height, so its velocity is a difference.
+    """
+    tv = x_out[..., FEATURE_SLICES["trans_vel"]]
+    if fixed_ground:
+        tv = torch.cat([tv[..., :2], (tv[..., 2:] - x_in[..., FEATURE_SLICES["trans_vel"]][..., 2:]) * fps], -1)
+    feet = [j - 1 for j in FOOT_JOINTS]  # heading_joints drops the pelvis
+    yaw = x_out[..., 0] / fps
+    moved = rotate_z(yaw[..., None], j_out[:, :, feet]) - j_in[:, :, feet]
+    return tv[:, :, None] + moved * fps
+
+
 def window_loss(model: MotionCVAE, sk: SkeletonModel, batch: dict, p_own: float, kl_w: float,
                 sample_z: bool = True) -> tuple[torch.Tensor, dict]:
     """Loss of one batch of windows (B, L+1, F) (see module docstring). Returns (loss, parts)."""
@@ -70,14 +98,16 @@ def window_loss(model: MotionCVAE, sk: SkeletonModel, batch: dict, p_own: float,
     B, L1, F = x.shape
     if p_own <= 0.0:  # teacher forcing: all steps are independent -> one batched call
         xp, xc = x[:, :-1], x[:, 1:]
+        x_in = xp
         mu_q, lv_q = model.posterior(xp, xc)
         z = mu_q + torch.exp(0.5 * lv_q) * torch.randn_like(mu_q) if sample_z else mu_q
         mu_p, lv_p = model.prior(xp)
         xh, cl, pl = model.decode(xp, z)
     else:
         xprev = x[:, 0]
-        outs = []
+        outs, ins = [], []
         for t in range(1, L1):
+            ins.append(xprev)
             mq, lq = model.posterior(xprev, x[:, t])
             zt = mq + torch.exp(0.5 * lq) * torch.randn_like(mq) if sample_z else mq
             mp, lp = model.prior(xprev)
@@ -86,19 +116,26 @@ def window_loss(model: MotionCVAE, sk: SkeletonModel, batch: dict, p_own: float,
             own = (torch.rand(B, 1) < p_own).to(x)
             xprev = own * xt + (1 - own) * x[:, t]
         mu_q, lv_q, mu_p, lv_p, xh, cl, pl = [torch.stack(v, 1) for v in zip(*outs)]
+        x_in = torch.stack(ins, 1)
     xt = x[:, 1:]
     rec = (((xh - xt) / model.feat_std) ** 2).mean()
     jr_true = xt[..., FEATURE_SLICES["joints_rel"]].reshape(B, L1 - 1, NUM_LOCAL, 3)
-    joint = ((heading_joints(sk, batch["beta"], xh) - jr_true) ** 2).sum(-1).mean() / JOINT_SCALE_M ** 2
+    j_out = heading_joints(sk, batch["beta"], xh)
+    joint = ((j_out - jr_true) ** 2).sum(-1).mean() / JOINT_SCALE_M ** 2
+    v_foot = foot_velocity(sk, batch["beta"], x_in, xh, heading_joints(sk, batch["beta"], x_in), j_out,
+                           model.config.fixed_ground)
+    w_c = torch.maximum(batch["contact"][:, 1:], torch.sigmoid(cl).detach())
+    cvel = (w_c * (v_foot ** 2).sum(-1)).mean() / CONTACT_VEL_SCALE ** 2
     kl = kl_gaussians(mu_q, lv_q, mu_p, lv_p).mean()
     bce_c = Fnn.binary_cross_entropy_with_logits(cl, batch["contact"][:, 1:])
     bce_s = Fnn.binary_cross_entropy_with_logits(pl, batch["plane"][:, 1:])
     c0, s0 = model.state_head(x)
     bce_0 = Fnn.binary_cross_entropy_with_logits(c0, batch["contact"]) + \
         Fnn.binary_cross_entropy_with_logits(s0, batch["plane"])
-    loss = rec + W_JOINT * joint + kl_w * kl + W_CONTACT * bce_c + W_PLANE * bce_s + W_STATE_HEAD * bce_0
+    loss = rec + W_JOINT * joint + kl_w * kl + W_CONTACT * bce_c + W_PLANE * bce_s + W_STATE_HEAD * bce_0 \
+        + W_CONTACT_VEL * cvel
     parts = {"loss": loss.item(), "rec": rec.item(), "joint": joint.item(), "kl": kl.item(),
-             "bce_contact": bce_c.item(), "bce_plane": bce_s.item()}
+             "bce_contact": bce_c.item(), "bce_plane": bce_s.item(), "contact_vel": cvel.item()}
     return loss, parts
 
 
@@ -164,6 +201,8 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=200)
     ap.add_argument("--minutes", type=float, default=None, help="wall-clock budget; stops cleanly")
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--finetune", default=None, metavar="WEIGHTS",
+                    help="start from these weights and run only the own-prediction tail of the schedule")
     ap.add_argument("--window", type=int, default=WINDOW)
     ap.add_argument("--batch", type=int, default=BATCH)
     ap.add_argument("--latent", type=int, default=CVAEConfig.latent)
@@ -203,8 +242,14 @@ def main(argv=None) -> int:
     cfg = CVAEConfig(latent=a.latent, dec_hidden=a.dec_hidden, enc_hidden=a.enc_hidden)
     if a.fixed_ground:
         cfg.fixed_ground = True
-    model = MotionCVAE(cfg)
-    model.set_normalization(*normalization_stats([c for c in train]))
+    if a.finetune:
+        model = MotionCVAE.load(a.finetune)
+        if bool(model.config.fixed_ground) != bool(a.fixed_ground):
+            raise SystemExit(f"{a.finetune} has fixed_ground={model.config.fixed_ground}; pass the same --fixed-ground")
+        cfg = model.config
+    else:
+        model = MotionCVAE(cfg)
+        model.set_normalization(*normalization_stats([c for c in train]))
     sk = SkeletonModel()
     opt = torch.optim.AdamW(model.parameters(), lr=LR, weight_decay=WEIGHT_DECAY)
     epoch, elapsed, history = 0, 0.0, []
@@ -226,14 +271,15 @@ def main(argv=None) -> int:
         p = epoch / a.epochs
         if budget_s:
             p = max(p, elapsed / budget_s)
-        return min(p, 1.0)
+        p = min(p, 1.0)
+        return SS_END_FRACTION + (1.0 - SS_END_FRACTION) * p if a.finetune else p
 
     best = min([h["val"]["rec"] + h["val"]["joint"] for h in history], default=float("inf"))
     stop = False
     model.train()
     while epoch < a.epochs and not stop:
         t0 = time.time()
-        acc = {}
+        acc, n = {}, 0
         p_own, kl_w, lr = schedule(progress())
         bar = tqdm(range(bpe), desc=f"epoch {epoch + 1}", leave=False, disable=a.quiet)
         for _ in bar:
@@ -247,6 +293,7 @@ def main(argv=None) -> int:
             opt.step()
             for k, v in parts.items():
                 acc[k] = acc.get(k, 0.0) + v
+            n += 1
             bar.set_postfix(loss=f"{parts['loss']:.3f}", joint=f"{parts['joint']:.3f}", p_own=f"{p_own:.2f}")
             now = time.time()
             elapsed += now - t0
@@ -254,7 +301,7 @@ def main(argv=None) -> int:
             if budget_s and elapsed >= budget_s:
                 stop = True
                 break
-        n = max(1, bar.n)
+        n = max(1, n)  # (not bar.n: a disabled bar, --quiet, does not count)
         epoch += 1
         vl = validate(model, sk, va_s)
         h = {"epoch": epoch, "elapsed_s": elapsed, "p_own": p_own, "kl_w": kl_w, "lr": lr,
