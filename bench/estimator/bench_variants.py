@@ -2,7 +2,7 @@
 
     python bench/estimator/bench_variants.py --out DIR [--variants cvae,cvae_spe,cvae_ransac,complete]
         [--terrains flat,single-step] [--paths lateral90,radial,follow-fast] [--vfov 90] [--seed 100]
-        [--duration 4] [--set PARAM=VALUE ...] [--schedules zero,constant,linear]
+        [--duration 4] [--set PARAM=VALUE ...] [--schedules zero,constant,linear] [--weights CVAE.pt]
 
 Per bag (generated once with gm-synth into DIR/bags, seeds disjoint from anything used while the
 defaults were chosen): `gm-run --variant odometry` records the simulated detections and the
@@ -58,8 +58,9 @@ def score_odometry(bag: Path) -> dict:
     return {k: (None if not np.isfinite(v) else float(v)) for k, v in r.metric_values().items()}
 
 
-def run_variant(out: Path, bag: Path, variant: str, sets: list[str], tag: str = "") -> dict:
-    est = out / "runs" / f"{bag.name}.{variant}{tag}"
+def run_variant(out: Path, bag: Path, variant: str, sets: list[str], tag: str = "", weights: str | None = None) -> dict:
+    """gm-estimate of one variant on one bag (cached in DIR/runs by bag, variant, tag and weights file name)."""
+    est = out / "runs" / (f"{bag.name}.{variant}{tag}" + (f".{Path(weights).stem}" if weights else ""))
     js = est.parent / (est.name + ".json")
     if not js.exists():
         subprocess.run(["rm", "-rf", str(est)])
@@ -67,6 +68,8 @@ def run_variant(out: Path, bag: Path, variant: str, sets: list[str], tag: str = 
                 "--out", str(est), "--variant", variant, "--json", str(js), "--no-progress"]
         for s in sets:
             args += ["--set", s]
+        if weights:
+            args += ["--weights", weights]
         log = out / "logs" / f"{est.name}.log"
         if _run(args, log) != 0:
             return {"error": log.read_text()[-400:]}
@@ -117,6 +120,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=100)
     ap.add_argument("--duration", type=float, default=4.0)
     ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--weights", default=None, help="cVAE weights for every variant (default: the shipped ones)")
     ap.add_argument("--schedules", default="", help="also run `complete` with each bias schedule (table 5.2), "
                     "e.g. zero,constant,linear")
     a = ap.parse_args(argv)
@@ -134,13 +138,14 @@ def main(argv=None) -> int:
             records.append({"bag": bag.name, "terrain": kind, "path": path, "variant": "odometry",
                             "scores": score_odometry(bag)})
             for v in variants:
-                r = run_variant(out, bag, v, a.set)
+                r = run_variant(out, bag, v, a.set, weights=a.weights)
                 records.append({"bag": bag.name, "terrain": kind, "path": path, "variant": v,
                                 "scores": r.get("scores"), "error": r.get("error"), "wall_s": r.get("wall_s"),
                                 "optimiser_s": r.get("optimiser_s"), "frames": r.get("frames")})
                 print(f"{bag.name} {v}: {r.get('scores') or r.get('error')}", flush=True)
             for sch in schedules:
-                r = run_variant(out, bag, "complete", a.set + [f"schedule={sch}"], tag=f".schedule_{sch}")
+                r = run_variant(out, bag, "complete", a.set + [f"schedule={sch}"], tag=f".schedule_{sch}",
+                                weights=a.weights)
                 records.append({"bag": bag.name, "terrain": kind, "path": path, "variant": f"complete/{sch}",
                                 "schedule": sch, "scores": r.get("scores"), "error": r.get("error"),
                                 **{k: r.get(k) for k in REFINEMENT}})
@@ -148,7 +153,7 @@ def main(argv=None) -> int:
     allv = ["odometry"] + variants
     md = ["# Estimator variants on held-out PFST-style bags (bench/estimator/bench_variants.py)", "",
           f"bags: terrains {a.terrains}, paths {a.paths}, vfov {a.vfov:g}, seeds from {a.seed}, {a.duration:g} s; "
-          f"estimator overrides: {a.set or 'none'}; total {time.time() - t0:.0f} s", "",
+          f"estimator overrides: {a.set or 'none'}; cVAE weights: {a.weights or 'shipped'}; total {time.time() - t0:.0f} s", "",
           "## By terrain (table 5.1)", "", table(records, "terrain", ["flat", "obstacle"], allv), "",
           "## By camera path (table 5.3)", "", table(records, "path", a.paths.split(","), allv), ""]
     if schedules:

@@ -92,7 +92,7 @@ def foot_velocity(sk: SkeletonModel, beta: torch.Tensor, x_in: torch.Tensor, x_o
 
 
 def window_loss(model: MotionCVAE, sk: SkeletonModel, batch: dict, p_own: float, kl_w: float,
-                sample_z: bool = True) -> tuple[torch.Tensor, dict]:
+                sample_z: bool = True, w_contact_vel: float = W_CONTACT_VEL) -> tuple[torch.Tensor, dict]:
     """Loss of one batch of windows (B, L+1, F) (see module docstring). Returns (loss, parts)."""
     x = batch["feat"]
     B, L1, F = x.shape
@@ -133,7 +133,7 @@ def window_loss(model: MotionCVAE, sk: SkeletonModel, batch: dict, p_own: float,
     bce_0 = Fnn.binary_cross_entropy_with_logits(c0, batch["contact"]) + \
         Fnn.binary_cross_entropy_with_logits(s0, batch["plane"])
     loss = rec + W_JOINT * joint + kl_w * kl + W_CONTACT * bce_c + W_PLANE * bce_s + W_STATE_HEAD * bce_0 \
-        + W_CONTACT_VEL * cvel
+        + w_contact_vel * cvel
     parts = {"loss": loss.item(), "rec": rec.item(), "joint": joint.item(), "kl": kl.item(),
              "bce_contact": bce_c.item(), "bce_plane": bce_s.item(), "contact_vel": cvel.item()}
     return loss, parts
@@ -201,6 +201,8 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=200)
     ap.add_argument("--minutes", type=float, default=None, help="wall-clock budget; stops cleanly")
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--w-contact-vel", type=float, default=W_CONTACT_VEL,
+                    help="weight of the contact-velocity term (0 = off, the loss before it existed)")
     ap.add_argument("--finetune", default=None, metavar="WEIGHTS",
                     help="start from these weights and run only the own-prediction tail of the schedule")
     ap.add_argument("--window", type=int, default=WINDOW)
@@ -286,7 +288,8 @@ def main(argv=None) -> int:
             p_own, kl_w, lr = schedule(progress())
             for g in opt.param_groups:
                 g["lr"] = lr
-            loss, parts = window_loss(model, sk, tr_s.sample(a.batch), p_own, kl_w)
+            loss, parts = window_loss(model, sk, tr_s.sample(a.batch), p_own, kl_w,
+                                      w_contact_vel=a.w_contact_vel)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), GRAD_CLIP)
