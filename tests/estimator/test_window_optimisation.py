@@ -100,6 +100,14 @@ def test_sliding_windows_emit_every_frame_once_in_order_and_bounded(model):
     assert step.max() < 0.25  # blended across window boundaries: no jumps (walking moves ~4 cm/frame)
 
 
+def test_a_cold_window_gets_a_longer_first_pass_than_a_warm_started_one(model):
+    """Only the first window starts from the IK fit and a default camera; the ones after it are warm-started."""
+    frames, deltas, _ = walk_scene(24, seed=1)
+    _, reports, _ = _run_sliding(model, frames, deltas, variant="cvae", window_frames=12, stride_frames=8,
+                                 iterations=3, cold_start_factor=2.0)
+    assert [r.iterations for r in reports[:2]] == [6, 3]
+
+
 def test_refinement_sends_growing_biases_and_uses_the_answers(model):
     """5.5.2: b_i = i * k to odometry, matched by window id and iteration; answers enter the loss."""
     frames, deltas, _ = walk_scene(24, seed=2)

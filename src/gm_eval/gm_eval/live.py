@@ -16,7 +16,7 @@ nodes, late starters and restarts (docs/CONVENTIONS.md: frame_index first, stamp
 
 Live estimator settings (LIVE_ESTIMATOR; each can be changed with --set gm_estimator.PARAM=VALUE):
 windows of 24 frames with stride 20 and 6 + 2 iterations (one odometry round trip) instead of
-45 / 30 and 60 + 3 x 20, a provisional per-frame estimate on arrival (non-final, window_id 0),
+45 / 30 and 60 + 3 x 20 (a cold window's first pass is twice as long in both), a provisional per-frame estimate on arrival (non-final, window_id 0),
 non-final estimates after each window's first pass, frames older than 1 s dropped when the
 optimisation is behind (counted), gaps of up to 4 frames filled, longer ones restart the chain.
 What they cost in accuracy is measured in the issue-10 report (bench/soak/README.md).

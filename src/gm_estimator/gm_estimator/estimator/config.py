@@ -28,6 +28,7 @@ class EstimatorConfig:
     # optimisation
     iterations: int = 60
     refine_iterations: int = 20
+    cold_start_factor: float = 2.0
     lr: float = 0.02
     camera_lr: float = 0.01
     focal_lr: float = 0.01
@@ -72,6 +73,8 @@ class EstimatorConfig:
     def __post_init__(self):
         if self.window_frames < 4:
             raise ValueError(f"window_frames must be >= 4, got {self.window_frames}")
+        if not self.cold_start_factor >= 1.0:
+            raise ValueError(f"cold_start_factor must be >= 1, got {self.cold_start_factor}")
         if not 1 <= self.stride_frames <= self.window_frames - 1:
             raise ValueError(f"stride_frames must be in [1, window_frames - 1], got {self.stride_frames}")
         if self.schedule not in SCHEDULES:
@@ -100,6 +103,9 @@ DESCRIPTIONS: dict[str, str] = {
     "initial_vfov_deg": "vertical field of view the focal length starts from, deg",
     "iterations": "Adam iterations of the first pass over a window",
     "refine_iterations": "Adam iterations after each odometry answer (5.5.2)",
+    "cold_start_factor": "first-pass iterations of a window with no previous window to start from (the first "
+                         "one, or after a restart), as a multiple of iterations: it starts from the IK fit and a "
+                         "default camera, not from a converged neighbour",
     "lr": "Adam learning rate of latents, initial state and shape",
     "camera_lr": "Adam learning rate of the camera rotations and centres",
     "focal_lr": "Adam learning rate of log unit focal",

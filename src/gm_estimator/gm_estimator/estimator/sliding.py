@@ -211,7 +211,9 @@ class SlidingWindowEstimator:
         odo = self._odometry(obs)
         prev, offset = (self.prev, start - self.prev_start) if self.prev is not None else (None, 0)
         state = self.optimizer.initialise(obs, odo, prev, offset)
-        result = self.optimizer.optimise(state, cfg.iterations, odo, 0.0)
+        # A cold window starts from the IK fit and a default camera, not from a converged neighbour.
+        first_pass = round(cfg.cold_start_factor * cfg.iterations) if prev is None else cfg.iterations
+        result = self.optimizer.optimise(state, first_pass, odo, 0.0)
         if self.emit_first_pass is not None:
             for idx in range(max(self.pending_from, start), start + length):
                 e = self._frame_estimate(self.frames[idx], self._sample(result, idx - start), 0, False)
