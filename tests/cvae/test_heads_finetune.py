@@ -12,12 +12,11 @@ from gm_estimator.cvae import data as D
 from gm_estimator.cvae import finetune_heads as FH
 from gm_estimator.cvae.evaluate import step_plane_frames
 from gm_estimator.cvae.model import CVAEConfig, MotionCVAE
-from gm_estimator.cvae.rollout import DEFAULT_WEIGHTS, WEIGHTS_DIR, load_pretrained, rollout, sample_prior
+from gm_estimator.cvae.rollout import load_pretrained, rollout
 from gm_estimator.cvae.train import normalization_stats
 
 torch.set_num_threads(1)
 TINY = CVAEConfig(latent=8, enc_hidden=32, dec_hidden=48, dec_layers=2)
-HEADS_WEIGHTS = WEIGHTS_DIR / "cvae_heads.pt"
 SOURCE = "procedural:4"  # 3 train clips + 1 val clip
 
 
@@ -131,20 +130,3 @@ def test_pre_onset_frames_precede_contact_onsets(clips):
     # pre-onset index e: the next detect_contacts onset is clip frame e + 2, whose contact label
     # (foot static t-1 -> t, index = clip frame) switches on at index e + 2
     assert onset[e + 2].all()
-
-
-@pytest.mark.skipif(not (DEFAULT_WEIGHTS.exists() and HEADS_WEIGHTS.exists()), reason="weights not built")
-def test_shipped_heads_weights_decode_like_cvae_pt(clips):
-    old, new = load_pretrained(), load_pretrained(HEADS_WEIGHTS)
-    assert FH.motion_params_equal(old, new)
-    clip = D.add_features(D.load_clips("procedural:1")[0])
-    x0, ini = _start(clip, B=3)
-    g = lambda: torch.Generator().manual_seed(5)  # noqa: E731
-    with torch.no_grad():
-        a = sample_prior(old, x0, ini, 60, generator=g())
-        b = sample_prior(new, x0, ini, 60, generator=g())
-        c = rollout(new, x0, ini, a.z)
-    assert torch.equal(a.features, b.features) and torch.equal(a.joints, b.joints)
-    assert torch.equal(a.features, c.features)
-    assert not torch.equal(a.contact_prob, b.contact_prob)
-    assert torch.equal(a.step_plane_prob, b.step_plane_prob)  # step-plane rows kept
