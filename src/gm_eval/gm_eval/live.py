@@ -16,7 +16,7 @@ nodes, late starters and restarts (docs/CONVENTIONS.md: frame_index first, stamp
 
 Live estimator settings (LIVE_ESTIMATOR; each can be changed with --set gm_estimator.PARAM=VALUE):
 windows of 24 frames with stride 20 and 6 + 2 iterations (one odometry round trip) instead of
-45 / 30 and 60 + 3 x 20 (a cold window's first pass is twice as long in both), a provisional per-frame estimate on arrival (non-final, window_id 0),
+45 / 30 and 60 + 3 x 20 (offline a cold window's first pass is doubled, live it is not), a provisional per-frame estimate on arrival (non-final, window_id 0),
 non-final estimates after each window's first pass, frames older than 1 s dropped when the
 optimisation is behind (counted), gaps of up to 4 frames filled, longer ones restart the chain.
 What they cost in accuracy is measured in the issue-10 report (bench/soak/README.md).
@@ -49,6 +49,9 @@ STATUS_PERIOD_S = 5.0
 POLL_S = 0.2
 LIVE_ESTIMATOR = {
     "window_frames": 24, "stride_frames": 20, "iterations": 6, "refine_iterations": 2, "max_refinements": 1,
+    # A doubled first pass after every chain restart made the live chain fall further behind (1-min soak:
+    # optimised p50 1.94 s and 49 % of frames with factor 2, 1.56 s and 64 % with 1).
+    "cold_start_factor": 1.0,
     "odometry_timeout_s": 1.0, "delta_wait_s": 0.3, "flush_idle_s": 1.0, "shutdown_timeout_s": 30.0,
     "provisional_estimates": True, "first_pass_estimates": True, "max_lag_s": 1.0, "max_gap_frames": 4,
 }
