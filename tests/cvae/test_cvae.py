@@ -92,7 +92,7 @@ def _true_foot_velocity(clip, fixed_ground=False):
     x = c.feat[None]
     beta = c.beta[None]
     xi, xo = x[:, :-1], x[:, 1:]
-    v = foot_velocity(sk, beta, xi, xo, heading_joints(sk, beta, xi), heading_joints(sk, beta, xo), fixed_ground)
+    v = foot_velocity(xi, xo, heading_joints(sk, beta, xi), heading_joints(sk, beta, xo), fixed_ground)
     jv = xo[..., ego.FEATURE_SLICES["joint_vel"]].reshape(1, -1, 24, 3)[:, :, list(FOOT_JOINTS)]
     return v, jv
 

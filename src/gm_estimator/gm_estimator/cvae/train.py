@@ -74,8 +74,8 @@ def heading_joints(sk: SkeletonModel, beta: torch.Tensor, feats: torch.Tensor) -
     return j[:, :, 1:] - j[:, :, :1]
 
 
-def foot_velocity(sk: SkeletonModel, beta: torch.Tensor, x_in: torch.Tensor, x_out: torch.Tensor,
-                  j_in: torch.Tensor, j_out: torch.Tensor, fixed_ground: bool, fps: float = D.FPS) -> torch.Tensor:
+def foot_velocity(x_in: torch.Tensor, x_out: torch.Tensor, j_in: torch.Tensor, j_out: torch.Tensor,
+                  fixed_ground: bool, fps: float = D.FPS) -> torch.Tensor:
     """World velocity of the two foot joints from a decoder input state to its output, (B, T, 2, 3) m/s in
     the input frame's heading frame: root velocity + the yaw-rotated change of the heading-frame foot.
 
@@ -122,8 +122,7 @@ def window_loss(model: MotionCVAE, sk: SkeletonModel, batch: dict, p_own: float,
     jr_true = xt[..., FEATURE_SLICES["joints_rel"]].reshape(B, L1 - 1, NUM_LOCAL, 3)
     j_out = heading_joints(sk, batch["beta"], xh)
     joint = ((j_out - jr_true) ** 2).sum(-1).mean() / JOINT_SCALE_M ** 2
-    v_foot = foot_velocity(sk, batch["beta"], x_in, xh, heading_joints(sk, batch["beta"], x_in), j_out,
-                           model.config.fixed_ground)
+    v_foot = foot_velocity(x_in, xh, heading_joints(sk, batch["beta"], x_in), j_out, model.config.fixed_ground)
     w_c = torch.maximum(batch["contact"][:, 1:], torch.sigmoid(cl).detach())
     cvel = (w_c * (v_foot ** 2).sum(-1)).mean() / CONTACT_VEL_SCALE ** 2
     kl = kl_gaussians(mu_q, lv_q, mu_p, lv_p).mean()
