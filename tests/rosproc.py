@@ -24,6 +24,15 @@ def fresh_domain_env() -> dict:
     return env
 
 
+def synth_bag(out, path: str, duration_s: float, seed: int = 3):
+    """A small PFST-style bag from gm-synth (flat terrain, 90 deg vFoV, 270 x 480) at ``out``; returns ``out``."""
+    r = subprocess.run([sys.executable, "-m", "gm_eval.synth_cli", "--terrain", "flat", "--path", path,
+                        "--vfov", "90", "--seed", str(seed), "--duration", str(duration_s), "--width", "270",
+                        "--height", "480", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out
+
+
 def ros_param_args(params: dict) -> list[str]:
     args = ["--ros-args"]
     for k, v in params.items():

@@ -12,7 +12,7 @@ from gm_estimator.estimator.observations import FrameObservation
 from gm_estimator.static_camera.data import ClipCycle, synthesize_sequence
 from gm_estimator.static_camera.streaming import StaticCameraSequence, StaticModeConfig
 
-from .rosproc import fresh_domain_env, wait_for
+from .rosproc import fresh_domain_env, synth_bag, wait_for
 
 FRAME_NS = 33_333_333  # 30 fps stamps
 UPDATE, HORIZON = 20, 60  # small, so a 200-frame stream runs into the horizon several times
@@ -70,12 +70,7 @@ def publish_keypoints(sn, seq, frames, period=0.01, pub=None):
 
 def synth_static_bag(tmp_path_factory):
     """A 2.5 s static PFST-style bag from gm-synth (flat terrain, 90 deg vFoV, 270 x 480)."""
-    out = tmp_path_factory.mktemp("bag") / "static"
-    r = subprocess.run([sys.executable, "-m", "gm_eval.synth_cli", "--terrain", "flat", "--path", "static",
-                        "--vfov", "90", "--seed", "3", "--duration", "2.5", "--width", "270", "--height", "480",
-                        "--out", str(out)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    return out
+    return synth_bag(tmp_path_factory.mktemp("bag") / "static", "static", 2.5)
 
 
 def gm_run(bag, tmp_path, mode):

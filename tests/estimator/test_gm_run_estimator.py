@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from gm_detect.bag import BagReader
-from ..rosproc import fresh_domain_env
+from ..rosproc import fresh_domain_env, synth_bag
 
 FAST = ["--set", "window_frames=20", "--set", "stride_frames=10", "--set", "iterations=8",
         "--set", "refine_iterations=2", "--set", "max_refinements=1", "--set", "flush_idle_s=1.0"]
@@ -15,12 +15,7 @@ FAST = ["--set", "window_frames=20", "--set", "stride_frames=10", "--set", "iter
 
 @pytest.fixture(scope="module")
 def tiny_bag(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bag") / "tiny"
-    r = subprocess.run([sys.executable, "-m", "gm_eval.synth_cli", "--terrain", "flat", "--path", "follow-fast",
-                        "--vfov", "90", "--seed", "3", "--duration", "1.2", "--width", "270", "--height", "480",
-                        "--out", str(out)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    return out
+    return synth_bag(tmp_path_factory.mktemp("bag") / "tiny", "follow-fast", 1.2)
 
 
 @pytest.fixture(scope="module")
