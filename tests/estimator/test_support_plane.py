@@ -38,7 +38,7 @@ def test_a_real_step_costs_a_bounded_amount_and_drift_pulls_harder_per_metre():
     at the step is far weaker than that of a small drift of the same frames."""
     step_z = torch.where(torch.arange(T) < T // 2, 0.0, 0.2).requires_grad_(True)
     step = L.support_plane_loss(_walk(step_z), LAG, SCALE)
-    assert 0.0 < float(step) <= 1.0
+    assert 0.0 < step.item() <= 1.0
     step.backward()
     small_z = torch.where(torch.arange(T) < T // 2, 0.0, 0.02).requires_grad_(True)
     L.support_plane_loss(_walk(small_z), LAG, SCALE).backward()

@@ -42,7 +42,7 @@ from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityP
 from sensor_msgs.msg import CompressedImage, Image
 
 from gm_estimator.diagnostics import Diagnostics
-from gm_estimator.ros_runtime import declare, run_main
+from gm_estimator.ros_runtime import declare, declare_downstream_wait, run_main, subscribe_when_heard
 from gm_estimator.stamps import ns_from_stamp
 from gm_msgs.msg import Keypoints2D, LocalPose3D
 
@@ -157,12 +157,16 @@ class PoseDetectorNode(Node):
         cb_raw = (lambda m: self._on_image(m, "raw"))
         cb_cmp = (lambda m: self._on_image(m, "compressed"))
         self._subs = []
-        if p["image_topic"]:
-            self._subs.append(self.create_subscription(Image, p["image_topic"], cb_raw, in_qos))
-        if p["compressed_topic"]:
-            self._subs.append(self.create_subscription(CompressedImage, p["compressed_topic"],
-                                                       cb_cmp, in_qos))
-        if not self._subs:
+
+        def subscribe():
+            if p["image_topic"]:
+                self._subs.append(self.create_subscription(Image, p["image_topic"], cb_raw, in_qos))
+            if p["compressed_topic"]:
+                self._subs.append(self.create_subscription(CompressedImage, p["compressed_topic"],
+                                                           cb_cmp, in_qos))
+
+        subscribe_when_heard(self, (self.pub_kp, self.pub_3d), *declare_downstream_wait(self), subscribe)
+        if not (p["image_topic"] or p["compressed_topic"]):
             self.get_logger().warning("both image_topic and compressed_topic are empty: idle")
         self.get_logger().info(
             f"{self.detector.name} in {p['mode']} mode: {p['image_topic'] or '-'} + "

@@ -39,7 +39,7 @@ from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Header
 
 from gm_estimator.diagnostics import Diagnostics
-from gm_estimator.ros_runtime import declare, run_main
+from gm_estimator.ros_runtime import declare, declare_downstream_wait, run_main, subscribe_when_heard
 from gm_estimator.stamps import ns_from_stamp
 from gm_msgs.msg import GroundTruthBody, Keypoints2D, LocalPose3D
 
@@ -139,9 +139,13 @@ class SimulatedDetectorNode(Node):
                          durability=DurabilityPolicy.VOLATILE)
         self.pub_kp = self.create_publisher(Keypoints2D, kp_topic, qos)
         self.pub_3d = self.create_publisher(LocalPose3D, p3_topic, qos)
-        self.create_subscription(GroundTruthBody, body_topic, self._on_body, qos)
-        self.create_subscription(PoseStamped, pose_topic, self._on_pose, qos)
-        self.create_subscription(CameraInfo, info_topic, self._on_info, qos)
+
+        def subscribe():
+            self.create_subscription(GroundTruthBody, body_topic, self._on_body, qos)
+            self.create_subscription(PoseStamped, pose_topic, self._on_pose, qos)
+            self.create_subscription(CameraInfo, info_topic, self._on_info, qos)
+
+        subscribe_when_heard(self, (self.pub_kp, self.pub_3d), *declare_downstream_wait(self), subscribe)
         self.get_logger().warning(
             f"SIMULATED detector (reads ground truth): {self.core.name} -> {kp_topic}, {p3_topic}")
 

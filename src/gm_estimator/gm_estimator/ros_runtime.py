@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 from typing import Callable
 
 import rclpy
@@ -49,6 +50,46 @@ def declare(node: Node, name: str, default, description: str, *, low=None, high=
     if choices and value not in choices:
         raise ValueError(f"parameter {name}={value!r} must be one of {list(choices)}")
     return value
+
+
+def declare_downstream_wait(node: Node) -> tuple[int, float]:
+    """Declare the two parameters of `subscribe_when_heard` on ``node``; returns (count, timeout_s)."""
+    count = declare(node, "wait_for_downstream", 0, "create the input subscriptions only once every per-frame "
+                    "output has this many matched subscribers, so a bag player that waits for this node's "
+                    "subscriptions starts only when the next nodes listen (0 = subscribe at once)", low=0, high=100)
+    timeout_s = declare(node, "wait_for_downstream_s", 30.0, "with wait_for_downstream: subscribe anyway (with a "
+                        "warning) after this long, s", low=0.0, high=3600.0)
+    return int(count), float(timeout_s)
+
+
+def subscribe_when_heard(node: Node, publishers, min_subscribers: int, timeout_s: float,
+                         subscribe: Callable[[], None], poll_s: float = 0.05) -> None:
+    """Call ``subscribe()`` (which creates the node's input subscriptions) once every publisher in
+    ``publishers`` has at least ``min_subscribers`` matched subscriptions, or after ``timeout_s``.
+
+    Why: a player that starts when it sees this node's subscriptions cannot see whether the node's own
+    outputs are matched yet; DDS matches each writer and reader pair on its own, and samples a reliable
+    volatile writer publishes before it has matched a reader are never delivered to that reader. The
+    publisher's matched count is the writer's own view, so once it is reached nothing it sends is lost.
+    """
+    if min_subscribers <= 0:
+        subscribe()
+        return
+    deadline = time.monotonic() + timeout_s
+    state = {"timer": None}
+
+    def _poll():
+        heard = all(p.get_subscription_count() >= min_subscribers for p in publishers)
+        if not heard and time.monotonic() < deadline:
+            return
+        node.destroy_timer(state["timer"])
+        if not heard:
+            counts = ", ".join(f"{p.topic_name} {p.get_subscription_count()}" for p in publishers)
+            node.get_logger().warning(f"downstream not all listening after {timeout_s:g} s (matched subscribers: "
+                                      f"{counts}; wanted {min_subscribers} each): subscribing to inputs anyway")
+        subscribe()
+
+    state["timer"] = node.create_timer(poll_s, _poll)
 
 
 class _Terminated(Exception):

@@ -33,6 +33,7 @@ import yaml
 
 POLL_S = 0.1
 DEFAULT_GRACE_S = 15.0
+OK_CODES = (0, -signal.SIGINT, 130)  # a node's exit codes that are not failures (130, -2: stopped by SIGINT)
 
 
 class GraphError(RuntimeError):
@@ -129,6 +130,13 @@ class GraphRunner:
     def _all_exited(self, names) -> bool:
         return all(self.procs[n].poll() is not None for n in names)
 
+    def _failed(self) -> str | None:
+        """The first node that has exited with a failure code, if any."""
+        for name, p in self.procs.items():
+            if p.poll() is not None and p.returncode not in OK_CODES:
+                return name
+        return None
+
     def stop(self) -> None:
         """SIGINT each running node in reverse start order, escalating after the grace period."""
         self._stopping = True
@@ -151,7 +159,7 @@ class GraphRunner:
             return
         deadline = time.monotonic() + self.settle_timeout_s
         while not self.settled() and time.monotonic() < deadline:
-            if self._all_exited(self.procs):
+            if self._all_exited(self.procs) or self._failed():
                 return
             time.sleep(POLL_S)
         if not self.settled():
@@ -166,6 +174,10 @@ class GraphRunner:
         try:
             self.start()
             while True:
+                failed = self._failed()
+                if failed:  # the rest would wait for it (a paced player, the estimator) until a timeout
+                    print(f"gm-graph: node {failed} failed; stopping the graph", file=sys.stderr)
+                    break
                 if self.spec.exit_when and self._all_exited(self.spec.exit_when):
                     self._settle()
                     time.sleep(self.spec.stop_delay_s)
@@ -181,7 +193,7 @@ class GraphRunner:
             signal.signal(signal.SIGTERM, old_term)
         codes = {n: p.returncode for n, p in self.procs.items()}
         # A node stopped by our SIGINT exits 0 (or -2/130); anything else is a failure to report.
-        bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT, 130)}
+        bad = {n: c for n, c in codes.items() if c not in OK_CODES}
         for n, c in bad.items():
             print(f"gm-graph: node {n} exited with code {c}", file=sys.stderr)
         return 1 if bad else 0

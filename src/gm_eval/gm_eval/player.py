@@ -43,6 +43,10 @@ class BagPlayer(Node):
         self.max_ahead = declare(self, "max_ahead", 30,
                                  "With pace_topics: messages of pace_source allowed in flight.",
                                  low=1, high=100000)
+        self.pace_stall_s = declare(self, "pace_stall_s", 0.0,
+                                    "With pace_topics: give up (exit code 1) when the player is held back "
+                                    "and no pace topic advanced for this long, s (0 = wait for ever).",
+                                    low=0.0, high=86400.0)
         self.depth = declare(self, "qos_depth", 1000, "Publisher history depth (reliable QoS).",
                              low=1, high=100000)
         if not self.bag_path:
@@ -71,6 +75,7 @@ class BagPlayer(Node):
         self._t0_bag = None
         self._pending = None
         self._created = time.monotonic()
+        self._pace_progress = self._created
         self._last_status = time.monotonic()
         self.timer = self.create_timer(0.002, self._tick)
         self.get_logger().info(
@@ -90,7 +95,21 @@ class BagPlayer(Node):
     def _make_pace_cb(self, topic):
         def cb(_msg):
             self.pace_counts[topic] += 1
+            self._pace_progress = time.monotonic()
         return cb
+
+    def _check_stall(self) -> None:
+        """Held back by the pace topics: give up when none advanced for pace_stall_s (a stalled consumer
+        would otherwise hold the whole graph for ever)."""
+        if self.pace_stall_s <= 0:
+            return
+        held = time.monotonic() - self._pace_progress
+        if held > self.pace_stall_s:
+            sent = self.published.get(self.pace_source, 0)
+            counts = ", ".join(f"{t} {c}" for t, c in self.pace_counts.items())
+            self.get_logger().error(f"held back for {held:.0f} s: {sent} messages of {self.pace_source} sent, "
+                                    f"answered: {counts}; the consumer is stalled or lost them: giving up")
+            raise SystemExit(1)
 
     def _ready_to_start(self) -> bool:
         waited = time.monotonic() - self._created
@@ -134,9 +153,11 @@ class BagPlayer(Node):
                 if time.monotonic() < due:
                     break
             elif topic == self.pace_source and self._paced_out():
+                self._check_stall()
                 break
             self.pubs[topic].publish(data)
             self.published[topic] += 1
+            self._pace_progress = time.monotonic()
             self._pending = None
         if time.monotonic() - self._last_status > STATUS_PERIOD_S:
             self._last_status = time.monotonic()

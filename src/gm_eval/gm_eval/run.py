@@ -74,6 +74,9 @@ ESTIMATOR_TOPICS = {
 PACE_MAX_AHEAD = 8  # frames the player may run ahead of the odometry
 PACE_MARGIN = 8     # frames beyond one estimator window (+ stride) the player may run ahead of the estimates
 ODOMETRY_QUEUE_DEPTH = 400  # images the odometry may queue (the player never runs further ahead)
+DOWNSTREAM_WAIT_S = 45.0  # a detector or odometry subscribes anyway when its listeners are not up by then
+PLAYER_WAIT_S = 60.0  # the player starts anyway when its subscribers are not up by then (after the above)
+PACE_STALL_S = 300.0  # the player gives up (exit code 1) when no pace topic advanced for this long
 SETTLE_STALL_S = 90.0  # give up waiting for the estimator when no final estimate arrived for this long
 SETTLE_TIMEOUT_S = 7200.0
 PRIVATE_DOMAIN_FIRST, PRIVATE_DOMAIN_COUNT = 1, 100  # ROS_DOMAIN_ID 1..100 (the portable range)
@@ -115,10 +118,12 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
         recorded.pop("/odometry/biased", None)
     recorder = NodeSpec("gm_recorder", "gm_eval.recorder", {
         "bag": out, "topics": list(recorded), "types": [f"{t}={m}" for t, m in recorded.items()]})
-    nodes = [recorder, det]
+    # Per-frame streams each go to the recorder and, where there is one, the estimator.
+    listeners = 1 + int(uses_estimator)
+    nodes = [recorder, _listened(det, listeners)]
     if uses_odometry:
-        nodes.append(NodeSpec("gm_odometry", "gm_odometry.node", {"compressed_topic": IMAGE_TOPIC,
-                                                                 "image_queue_depth": ODOMETRY_QUEUE_DEPTH}))
+        nodes.append(_listened(NodeSpec("gm_odometry", "gm_odometry.node", {
+            "compressed_topic": IMAGE_TOPIC, "image_queue_depth": ODOMETRY_QUEUE_DEPTH}), listeners))
     pace = {"pace_topics": ["/odometry/delta"], "max_ahead": PACE_MAX_AHEAD}
     if uses_estimator:
         from gm_estimator.estimator.config import EstimatorConfig
@@ -146,8 +151,8 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
                            f"({ODOMETRY_QUEUE_DEPTH - PACE_MARGIN})")
         pace = {"pace_topics": [ESTIMATE_TOPIC] + (["/odometry/delta"] if uses_odometry else []), "max_ahead": ahead}
     player = NodeSpec("gm_player", "gm_eval.player", {
-        "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": 30.0,
-        "pace_source": IMAGE_TOPIC, **pace})
+        "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": PLAYER_WAIT_S,
+        "pace_stall_s": PACE_STALL_S, "pace_source": IMAGE_TOPIC, **pace})
     nodes.append(player)
     return GraphSpec(nodes, exit_when=["gm_player"], stop_delay_s=3.0)
 
@@ -198,9 +203,18 @@ def _build_static_graph(bag: str, out: str, mode: str, detector: str, estimator_
     # The estimator publishes a run's provisional estimates every update_frames frames: the player may run
     # that far ahead of them, plus a margin for the detector's latency.
     player = NodeSpec("gm_player", "gm_eval.player", {
-        "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": 30.0, "pace_source": IMAGE_TOPIC,
+        "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": PLAYER_WAIT_S,
+        "pace_stall_s": PACE_STALL_S, "pace_source": IMAGE_TOPIC,
         "pace_topics": [ESTIMATE_TOPIC], "max_ahead": int(cfg.update_frames) + PACE_MARGIN})
-    return GraphSpec([recorder, det, estimator, player], exit_when=["gm_player"], stop_delay_s=3.0)
+    return GraphSpec([recorder, _listened(det, 2), estimator, player], exit_when=["gm_player"], stop_delay_s=3.0)
+
+
+def _listened(node: NodeSpec, listeners: int) -> NodeSpec:
+    """``node`` set to subscribe to its inputs only once its per-frame outputs have ``listeners`` matched
+    subscribers (`ros_runtime.subscribe_when_heard`): the player waits for those subscriptions, so no
+    detection or delta is published before the recorder and the estimator listen."""
+    node.params.update(wait_for_downstream=int(listeners), wait_for_downstream_s=DOWNSTREAM_WAIT_S)
+    return node
 
 
 def known_camera_params(bag: str, params: dict) -> tuple[dict, dict]:

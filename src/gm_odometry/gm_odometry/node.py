@@ -31,6 +31,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from gm_estimator.diagnostics import Diagnostics
 from gm_estimator.geometry import matrix_to_quat, pose_to_matrix
+from gm_estimator.ros_runtime import declare_downstream_wait, subscribe_when_heard
 from gm_estimator.stamps import ns_from_stamp
 from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray, FocalEstimate
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -187,9 +188,13 @@ class OdometryNode(Node):
         self.focal_tracker = None
         if g("self_calibrate") and not g("known_intrinsics"):
             self.focal_tracker = FocalTracker(self.vo, span=g("focal_span"))
-        self.create_subscription(Image, topics["image_topic"], self._on_image, qos_img)
-        if topics["compressed_topic"]:
-            self.create_subscription(CompressedImage, topics["compressed_topic"], self._on_compressed, qos_img)
+
+        def subscribe_images():
+            self.create_subscription(Image, topics["image_topic"], self._on_image, qos_img)
+            if topics["compressed_topic"]:
+                self.create_subscription(CompressedImage, topics["compressed_topic"], self._on_compressed, qos_img)
+
+        subscribe_when_heard(self, (self.pub_delta,), *declare_downstream_wait(self), subscribe_images)
         self.create_subscription(BiasTarget, topics["bias_topic"], self._on_bias, 10)
         if g("known_intrinsics"):
             self.create_subscription(CameraInfo, topics["camera_info_topic"], self._on_info, 1)

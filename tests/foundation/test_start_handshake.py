@@ -1,0 +1,92 @@
+"""A replayed graph starts only when every hop listens, and never waits for ever on a stalled consumer.
+
+DDS matches each writer/reader pair on its own: a player that sees the detector's subscriptions cannot
+see whether the detector's outputs are matched yet, and what a reliable volatile writer sends before
+that is lost (a CI run lost all 38 detections of a short bag that way, and the paced player then
+waited for estimates for ever)."""
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from gm_detect.bag import BagWriter
+from gm_eval.graph import GraphRunner, GraphSpec, NodeSpec
+from ..rosproc import SpinningNode, start_node, stop, wait_for
+from .sample_messages import example
+
+HOLD_S = 2.0  # how long a node must keep its inputs closed while its outputs are unheard
+
+
+@pytest.mark.parametrize("module,outputs,inp", [
+    ("gm_detect.simulated_detector_node", ["/detections/keypoints2d", "/detections/pose3d"], "/gt/body"),
+    ("gm_odometry.node", ["/odometry/delta"], "/camera/image/compressed"),
+])
+def test_node_subscribes_to_its_inputs_only_once_its_outputs_are_heard(module, outputs, inp):
+    from gm_estimator.ros_runtime import import_message
+
+    types = {"/detections/keypoints2d": "gm_msgs/msg/Keypoints2D", "/detections/pose3d": "gm_msgs/msg/LocalPose3D",
+             "/odometry/delta": "gm_msgs/msg/CameraDelta"}
+    proc = start_node(module, {"wait_for_downstream": 1, "wait_for_downstream_s": 120.0})
+    try:
+        with SpinningNode("gm_test_listener") as sn:
+            assert wait_for(lambda: all(sn.node.count_publishers(t) >= 1 for t in outputs), 30), \
+                "the node's outputs never appeared"
+            time.sleep(HOLD_S)
+            assert sn.node.count_subscribers(inp) == 0, "subscribed to its input before anyone listened"
+            for t in outputs:
+                sn.node.create_subscription(import_message(types[t]), t, lambda _m: None, 10)
+            assert wait_for(lambda: sn.node.count_subscribers(inp) >= 1, 30), \
+                "did not subscribe to its input once its outputs were heard"
+    finally:
+        assert stop(proc) in (0, -2, 130)
+
+
+def test_node_without_a_downstream_wait_subscribes_at_once():
+    proc = start_node("gm_detect.simulated_detector_node")
+    try:
+        with SpinningNode("gm_test_listener") as sn:
+            assert wait_for(lambda: sn.node.count_subscribers("/gt/body") >= 1, 30)
+    finally:
+        stop(proc)
+
+
+def test_paced_player_gives_up_on_a_stalled_consumer(tmp_path):
+    """pace_stall_s: a consumer that never answers makes the player exit 1 with a message, not hang."""
+    from gm_msgs.msg import CameraDelta
+    from std_msgs.msg import String
+
+    bag = tmp_path / "bag"
+    with BagWriter(bag) as w:
+        for k in range(20):
+            w.write("/g/delta", example("gm_msgs/msg/CameraDelta", seed=k), 10_000_000 * (k + 1))
+    log = tmp_path / "player.log"
+    with SpinningNode("gm_test_consumer") as sn:
+        sn.node.create_subscription(CameraDelta, "/g/delta", lambda _m: None, 100)
+        sn.node.create_publisher(String, "/g/answers", 10)  # a consumer that never answers
+        t0 = time.monotonic()
+        proc = start_node("gm_eval.player", {"bag": str(bag), "rate": 0.0, "pace_topics": ["/g/answers"],
+                                             "pace_source": "/g/delta", "max_ahead": 5, "pace_stall_s": 3.0,
+                                             "wait_for_subscribers_s": 20.0}, log_path=log)
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            stop(proc)
+            pytest.fail("the player did not give up")
+    assert proc.returncode == 1
+    assert time.monotonic() - t0 >= 3.0
+    text = log.read_text()
+    assert "held back" in text and "5 messages of /g/delta sent" in text and "/g/answers 0" in text
+
+
+def test_graph_stops_when_a_node_fails(tmp_path, monkeypatch):
+    """A node that exits with a failure code stops the graph at once: the others would wait for it."""
+    (tmp_path / "sleeper.py").write_text("import time\ntime.sleep(300)\n")
+    (tmp_path / "failer.py").write_text("import sys, time\ntime.sleep(1)\nsys.exit(3)\n")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")])))
+    runner = GraphRunner(GraphSpec([NodeSpec("sleeper", "sleeper"), NodeSpec("failer", "failer")],
+                                   exit_when=["sleeper"]), quiet=True, grace_s=5.0)
+    assert runner.run() == 1
+    assert runner.procs["failer"].returncode == 3
+    assert runner.procs["sleeper"].returncode == -signal.SIGINT, "the sleeper was not stopped by the graph"
