@@ -109,6 +109,11 @@ def build_live_graph(*, image_topic: str = "/camera/image_raw", compressed: bool
     est = {"variant": variant, **LIVE_ESTIMATOR, **(estimator_params or {})}
     nodes.append(NodeSpec("gm_estimator", "gm_estimator.estimator.node", est))
     if camera_sim:
+        # The simulated camera waits for its subscribers: let the detector and odometry subscribe only once
+        # the estimator hears them, so the stream's first frames are not lost at start.
+        for n in nodes:
+            if n.module in ("gm_detect.simulated_detector_node", "gm_detect.pose_detector_node", "gm_odometry.node"):
+                n.params["wait_for_downstream"] = 1
         sim = {"bag": camera_sim, "fps": FPS, "loop": bool(loop), "output": sim_output,
                "ground_truth": detector == "simulated", "start_delay_s": 1.0, "wait_for_subscribers_s": 120.0,
                "wait_for_publishers": [ESTIMATE_TOPIC],

@@ -74,8 +74,8 @@ ESTIMATOR_TOPICS = {
 PACE_MAX_AHEAD = 8  # frames the player may run ahead of the odometry
 PACE_MARGIN = 8     # frames beyond one estimator window (+ stride) the player may run ahead of the estimates
 ODOMETRY_QUEUE_DEPTH = 400  # images the odometry may queue (the player never runs further ahead)
-DOWNSTREAM_WAIT_S = 45.0  # a detector or odometry subscribes anyway when its listeners are not up by then
-PLAYER_WAIT_S = 60.0  # the player starts anyway when its subscribers are not up by then (after the above)
+PLAYER_WAIT_S = 60.0  # the player starts anyway when its subscribers are not up by then (beyond the
+# detector's and odometry's own wait_for_downstream_s, 30 s)
 PACE_STALL_S = 300.0  # the player gives up (exit code 1) when no pace topic advanced for this long
 SETTLE_STALL_S = 90.0  # give up waiting for the estimator when no final estimate arrived for this long
 SETTLE_TIMEOUT_S = 7200.0
@@ -213,7 +213,7 @@ def _listened(node: NodeSpec, listeners: int) -> NodeSpec:
     """``node`` set to subscribe to its inputs only once its per-frame outputs have ``listeners`` matched
     subscribers (`ros_runtime.subscribe_when_heard`): the player waits for those subscriptions, so no
     detection or delta is published before the recorder and the estimator listen."""
-    node.params.update(wait_for_downstream=int(listeners), wait_for_downstream_s=DOWNSTREAM_WAIT_S)
+    node.params["wait_for_downstream"] = int(listeners)
     return node
 
 
