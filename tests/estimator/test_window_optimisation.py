@@ -212,20 +212,3 @@ def test_a_camera_odometry_calls_static_is_reported_static(model, verdict):
     r = opt.optimise(opt.initialise(obs, odo), cfg.iterations, odo)
     extent = float(np.ptp(r.centre.numpy(), axis=0).max())
     assert (extent < 0.02) if verdict else (extent > 0.05), extent
-
-
-def test_a_warm_started_window_continues_the_kept_root_at_its_last_velocity(model):
-    """5.4.3 warm start: the new frames' initial root continues the previous window's kept frames at their
-    last velocity, not at the lifted depth (whose offset to the optimised one showed as a spike at the seam)."""
-    frames, deltas, _ = walk_scene(30, seed=2)
-    cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=20, stride_frames=10, iterations=5)
-    opt = WindowOptimizer(model, cfg)
-    obs_a = WindowObservations.stack(frames[:20])
-    odo_a = WindowOdometry.from_deltas(obs_a.frame_indices, deltas)
-    prev = opt.optimise(opt.initialise(obs_a, odo_a), cfg.iterations, odo_a)
-    obs_b = WindowObservations.stack(frames[10:])
-    state = opt.initialise(obs_b, WindowOdometry.from_deltas(obs_b.frame_indices, deltas), prev, 10)
-    root = state.guess_joints[:, 0]
-    kept_step = prev.joints[19, 0] - prev.joints[18, 0]
-    assert torch.allclose(root[:10], prev.joints[10:, 0], atol=1e-4)  # the kept frames are the previous estimate
-    assert torch.allclose(root[10] - root[9], kept_step, atol=1e-3)

@@ -248,16 +248,6 @@ class WindowOptimizer:
                 fit = init.fit_skeleton(lm_w[new], conf_new, self.skeleton)
             local_rot = fit.local_rot
             root_trans = fit.root_trans
-            if n_keep:
-                # The new frames' landmarks place the body by the lifted depth, the kept ones by the previous
-                # window's optimised one: the two differ by tens of cm, and a jump between the last kept and
-                # the first new root survives the optimisation as a spike at the seam. Continue the kept
-                # root at its last velocity instead.
-                last = prev_offset + n_keep - 1
-                expected = prev.root_trans[last]
-                if last > 0:
-                    expected = expected + (prev.root_trans[last] - prev.root_trans[last - 1])
-                root_trans = root_trans + (expected - root_trans[0])
         else:
             local_rot = torch.zeros(0, 24, 3, 3)
             root_trans = torch.zeros(0, 3)
