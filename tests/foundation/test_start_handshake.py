@@ -90,3 +90,26 @@ def test_graph_stops_when_a_node_fails(tmp_path, monkeypatch):
     assert runner.run() == 1
     assert runner.procs["failer"].returncode == 3
     assert runner.procs["sleeper"].returncode == -signal.SIGINT, "the sleeper was not stopped by the graph"
+
+
+def test_graph_nodes_stop_cleanly_when_the_graph_process_is_killed(tmp_path):
+    """gm-graph's nodes do not outlive it as orphans: killed by a timeout (SIGKILL), its recorder still
+    closes its bag, which a second library then reads."""
+    import yaml
+    from mcap.reader import make_reader
+
+    out = tmp_path / "rec"
+    graph = tmp_path / "g.yaml"
+    graph.write_text(yaml.safe_dump({"nodes": {"gm_recorder": {"module": "gm_eval.recorder", "params": {
+        "bag": str(out), "topics": ["/g/delta"], "types": ["/g/delta=gm_msgs/msg/CameraDelta"]}}}}))
+    import sys as _sys
+    proc = subprocess.Popen([_sys.executable, "-m", "gm_eval.graph", str(graph), "--log-dir", str(tmp_path / "logs")])
+    with SpinningNode("gm_test_probe") as sn:
+        assert wait_for(lambda: sn.node.count_subscribers("/g/delta") >= 1, 60), "the recorder never came up"
+        proc.kill()
+        proc.wait(10)
+        assert wait_for(lambda: sn.node.count_subscribers("/g/delta") == 0, 30), "the recorder outlived gm-graph"
+    mcap = next(out.glob("*.mcap"))
+    with open(mcap, "rb") as f:
+        assert make_reader(f).get_summary() is not None  # closed: the summary section was written
+    assert "has gone: stopping" in (tmp_path / "logs" / "gm_recorder.log").read_text()

@@ -5,6 +5,7 @@ Nodes stay thin: they declare parameters here, convert messages, and call the pu
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -92,6 +93,10 @@ def subscribe_when_heard(node: Node, publishers, min_subscribers: int, timeout_s
     state["timer"] = node.create_timer(poll_s, _poll)
 
 
+EXIT_WITH_PARENT_ENV = "GM_EXIT_WITH_PARENT"
+"""Environment variable: "1" makes `run_node` stop when its parent process has gone (set by gm-graph)."""
+
+
 class _Terminated(Exception):
     pass
 
@@ -118,6 +123,9 @@ def run_node(make_node: Callable[[], Node], args=None, on_shutdown: Callable[[No
     previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     node = None
     code = 0
+    # Started by gm-graph / gm-run: stop (cleanly, outputs closed) if that supervisor dies, e.g. killed by a
+    # timeout, instead of running on as an orphan that no one will stop.
+    parent = os.getppid() if os.environ.get(EXIT_WITH_PARENT_ENV) == "1" else None
     try:
         node = make_node()
         executor = SingleThreadedExecutor()
@@ -125,6 +133,9 @@ def run_node(make_node: Callable[[], Node], args=None, on_shutdown: Callable[[No
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
             if done is not None and done(node):
+                break
+            if parent is not None and os.getppid() != parent:
+                node.get_logger().warning("the process that started this node has gone: stopping")
                 break
     except (KeyboardInterrupt, _Terminated, ExternalShutdownException):
         pass

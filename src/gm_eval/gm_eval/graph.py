@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 
 import yaml
 
+from gm_estimator.ros_runtime import EXIT_WITH_PARENT_ENV
+
 POLL_S = 0.1
 DEFAULT_GRACE_S = 15.0
 OK_CODES = (0, -signal.SIGINT, 130)  # a node's exit codes that are not failures (130, -2: stopped by SIGINT)
@@ -114,6 +116,7 @@ class GraphRunner:
     def start(self) -> None:
         self._tmp = tempfile.mkdtemp(prefix="gm_graph_")
         params = _params_file(self.spec.nodes, self._tmp)
+        env = dict(os.environ, **{EXIT_WITH_PARENT_ENV: "1"})  # no orphans if gm-graph itself is killed
         for n in self.spec.nodes:
             cmd = [sys.executable, "-m", n.module, "--ros-args", "-r", f"__node:={n.name}",
                    "--params-file", params]
@@ -125,7 +128,7 @@ class GraphRunner:
                 out = subprocess.DEVNULL
             # Own process group: a terminal's Ctrl-C reaches gm-graph only, which stops nodes in order.
             self.procs[n.name] = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT if out else None,
-                                                  start_new_session=True)
+                                                  start_new_session=True, env=env)
 
     def _all_exited(self, names) -> bool:
         return all(self.procs[n].poll() is not None for n in names)
