@@ -56,3 +56,8 @@ def test_rotation_between_and_slerp():
     q1 = R.matrix_to_quaternion(R.rot_z(torch.tensor(1.0)))
     mid = R.quaternion_to_matrix(R.slerp_quaternion(q0, q1, torch.tensor(0.5)))
     assert torch.allclose(R.yaw_angle(mid), torch.tensor(0.5), atol=1e-6)
+
+
+def test_orthonormalize_rot6d_is_the_6d_of_the_gram_schmidt_matrix_without_building_it():
+    d6 = torch.randn(50, 24, 6, generator=torch.Generator().manual_seed(3))
+    assert torch.equal(R.orthonormalize_rot6d(d6), R.matrix_to_rot6d(R.rot6d_to_matrix(d6)))

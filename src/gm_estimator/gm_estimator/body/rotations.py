@@ -87,17 +87,29 @@ def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
     ], -1).reshape(q.shape[:-1] + (3, 3))
 
 
+def _gram_schmidt(d6: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The first two orthonormal columns b1, b2 (..., 3) of a 6D rotation (..., 6)."""
+    a1, a2 = d6[..., :3], d6[..., 3:]
+    b1 = a1 / a1.norm(dim=-1, keepdim=True).clamp_min(_EPS)
+    a2 = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
+    b2 = a2 / a2.norm(dim=-1, keepdim=True).clamp_min(_EPS)
+    return b1, b2
+
+
 def rot6d_to_matrix(d6: torch.Tensor) -> torch.Tensor:
     """6D -> rotation by Gram-Schmidt (Zhou et al. 2019). (..., 6) -> (..., 3, 3).
 
     The input holds the first two columns; any non-degenerate 6-vector is valid.
     """
-    a1, a2 = d6[..., :3], d6[..., 3:]
-    b1 = a1 / a1.norm(dim=-1, keepdim=True).clamp_min(_EPS)
-    a2 = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
-    b2 = a2 / a2.norm(dim=-1, keepdim=True).clamp_min(_EPS)
+    b1, b2 = _gram_schmidt(d6)
     b3 = torch.cross(b1, b2, dim=-1)
     return torch.stack([b1, b2, b3], dim=-1)
+
+
+def orthonormalize_rot6d(d6: torch.Tensor) -> torch.Tensor:
+    """(..., 6) -> (..., 6): the 6D form of the rotation ``d6`` stands for; the same values as
+    ``matrix_to_rot6d(rot6d_to_matrix(d6))`` without building the matrix (a rollout does this every step)."""
+    return torch.cat(_gram_schmidt(d6), dim=-1)
 
 
 def matrix_to_rot6d(R: torch.Tensor) -> torch.Tensor:

@@ -31,7 +31,7 @@ import torch
 from torch import nn
 
 from ..body.egocentric import FEATURE_SIZE, FEATURE_SLICES
-from ..body.rotations import matrix_to_rot6d, rot6d_to_matrix
+from ..body.rotations import orthonormalize_rot6d
 
 NUM_CONTACTS = 2  # left, right foot
 STD_FLOOR = 1e-3
@@ -78,7 +78,9 @@ class _SkipDecoder(nn.Module):
         return self.out(torch.cat([h, z], -1))
 
 
-ROT_SLICES = (FEATURE_SLICES["root_pr"], FEATURE_SLICES["local_rot"])
+# The root's and the joints' 6D rotations lie side by side in the features: one slot of 24 rotations.
+ROT_SPAN = slice(FEATURE_SLICES["root_pr"].start, FEATURE_SLICES["local_rot"].stop)
+assert FEATURE_SLICES["root_pr"].stop == FEATURE_SLICES["local_rot"].start
 
 
 def orthonormalize_features(x: torch.Tensor) -> torch.Tensor:
@@ -87,14 +89,8 @@ def orthonormalize_features(x: torch.Tensor) -> torch.Tensor:
     Applied to every decoded state before it conditions the next step, so a rollout never feeds
     the network a non-rotation (errors would otherwise compound over hundreds of steps).
     """
-    parts, last = [], 0
-    for sl in ROT_SLICES:
-        parts.append(x[..., last:sl.start])
-        r6 = x[..., sl].reshape(*x.shape[:-1], -1, 6)
-        parts.append(matrix_to_rot6d(rot6d_to_matrix(r6)).flatten(-2))
-        last = sl.stop
-    parts.append(x[..., last:])
-    return torch.cat(parts, -1)
+    r6 = x[..., ROT_SPAN].reshape(*x.shape[:-1], -1, 6)
+    return torch.cat([x[..., :ROT_SPAN.start], orthonormalize_rot6d(r6).flatten(-2), x[..., ROT_SPAN.stop:]], -1)
 
 
 class MotionCVAE(nn.Module):
