@@ -26,8 +26,8 @@ class EstimatorConfig:
     # initialisation
     initial_vfov_deg: float = 80.0
     # optimisation
-    iterations: int = 60
-    refine_iterations: int = 20
+    iterations: int = 90  # dev d1-d10: 60 -> 90 (and 20 -> 30 below) lowered subject error 105 -> 93 mm at ~1.1x the time
+    refine_iterations: int = 30
     cold_start_factor: float = 2.0
     lr: float = 0.02
     camera_lr: float = 0.01
