@@ -75,3 +75,13 @@ def test_offline_estimator_is_deterministic_and_scored_like_gm_run(tiny_bag, com
     res = score_run(load_ground_truth(tiny_bag), load_estimate(tmp_path / "a"))
     assert res.frames_scored == sa["frames"] > 0
     assert abs(res.subject_mean_position_error_mm - sa["scores"]["subject_mean_position_error_mm"]) < 1e-6
+
+
+def test_gm_run_lets_replayed_frames_wait_for_their_odometry(tiny_bag, tmp_path):
+    """In a replay every frame's delta comes: a frame must wait for it, not go on without it because the
+    odometry started slowly (the node's 2 s default is for live streams); a user's --set still wins."""
+    from gm_eval.run import build_graph
+    est = lambda spec: next(n for n in spec.nodes if n.name == "gm_estimator").params
+    assert est(build_graph(str(tiny_bag), str(tmp_path / "a"), "complete", "auto"))["delta_wait_s"] >= 10
+    assert est(build_graph(str(tiny_bag), str(tmp_path / "b"), "complete", "auto", {"delta_wait_s": 1.5}))[
+        "delta_wait_s"] == 1.5

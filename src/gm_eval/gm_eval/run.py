@@ -76,6 +76,10 @@ PACE_MARGIN = 8     # frames beyond one estimator window (+ stride) the player m
 ODOMETRY_QUEUE_DEPTH = 400  # images the odometry may queue (the player never runs further ahead)
 PLAYER_WAIT_S = 60.0  # the player starts anyway when its subscribers are not up by then (beyond the
 # detector's and odometry's own wait_for_downstream_s, 30 s)
+REPLAY_ESTIMATOR = {"delta_wait_s": 30.0, "flush_idle_s": 5.0}
+"""Estimator settings for a replayed bag (``--set`` wins): the player paces on the odometry, so every frame's
+delta comes, and a frame must not go on without it because the odometry started slowly (the node's 2 s
+defaults are for live streams, where waiting costs latency); a pause at the start must not end the stream."""
 PACE_STALL_S = 300.0  # the player gives up (exit code 1) when no pace topic advanced for this long
 SETTLE_STALL_S = 90.0  # give up waiting for the estimator when no final estimate arrived for this long
 SETTLE_TIMEOUT_S = 7200.0
@@ -128,7 +132,7 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
     if uses_estimator:
         from gm_estimator.estimator.config import EstimatorConfig
 
-        params = {"variant": variant, **(estimator_params or {})}
+        params = {"variant": variant, **REPLAY_ESTIMATOR, **(estimator_params or {})}
         try:
             cfg = EstimatorConfig.for_variant(variant, **{k: v for k, v in params.items()
                                                           if k in EstimatorConfig.__dataclass_fields__ and k != "variant"})
