@@ -7,6 +7,7 @@ waited for estimates for ever)."""
 import os
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
@@ -102,8 +103,7 @@ def test_graph_nodes_stop_cleanly_when_the_graph_process_is_killed(tmp_path):
     graph = tmp_path / "g.yaml"
     graph.write_text(yaml.safe_dump({"nodes": {"gm_recorder": {"module": "gm_eval.recorder", "params": {
         "bag": str(out), "topics": ["/g/delta"], "types": ["/g/delta=gm_msgs/msg/CameraDelta"]}}}}))
-    import sys as _sys
-    proc = subprocess.Popen([_sys.executable, "-m", "gm_eval.graph", str(graph), "--log-dir", str(tmp_path / "logs")])
+    proc = subprocess.Popen([sys.executable, "-m", "gm_eval.graph", str(graph), "--log-dir", str(tmp_path / "logs")])
     with SpinningNode("gm_test_probe") as sn:
         assert wait_for(lambda: sn.node.count_subscribers("/g/delta") >= 1, 60), "the recorder never came up"
         proc.kill()

@@ -56,6 +56,14 @@ class GraphSpec:
     stop_delay_s: float = 2.0
 
 
+def with_downstream_wait(node: NodeSpec, listeners: int) -> NodeSpec:
+    """``node`` (a detector or the odometry) set to subscribe to its inputs only once its per-frame outputs
+    have ``listeners`` matched subscribers (`ros_runtime.subscribe_when_heard`): a player or camera that
+    waits for those subscriptions then publishes nothing before the next nodes listen."""
+    node.params["wait_for_downstream"] = int(listeners)
+    return node
+
+
 def load_graph(source: str | dict, overrides: list[str] = ()) -> GraphSpec:
     """Parse a graph YAML file (or an already loaded dict) and apply NAME.PARAM=VALUE overrides."""
     if isinstance(source, dict):

@@ -38,7 +38,7 @@ import numpy as np
 import yaml
 
 from gm_estimator.stamps import ns_from_stamp
-from gm_eval.graph import GraphError, GraphRunner, GraphSpec, NodeSpec, load_graph
+from gm_eval.graph import GraphError, GraphRunner, GraphSpec, NodeSpec, load_graph, with_downstream_wait
 
 DETECTORS = ("blazepose", "simulated")
 ESTIMATE_TOPIC = "/estimator/global"
@@ -95,25 +95,24 @@ def build_live_graph(*, image_topic: str = "/camera/image_raw", compressed: bool
             rec.pop("/odometry/delta")
         nodes.append(NodeSpec("gm_recorder", "gm_eval.recorder", {
             "bag": record, "topics": list(rec), "types": [f"{t}={m}" for t, m in rec.items()]}))
+    # The simulated camera waits for its subscribers: let the detector and odometry subscribe only once the
+    # estimator hears them, so the stream's first frames are not lost at start (a real camera does not wait).
+    listeners = 1 if camera_sim else 0
     if detector == "simulated":
-        nodes.append(NodeSpec("simulated_detector", "gm_detect.simulated_detector_node", {}))
+        nodes.append(with_downstream_wait(NodeSpec("simulated_detector", "gm_detect.simulated_detector_node", {}),
+                                          listeners))
     else:
-        nodes.append(NodeSpec("pose_detector", "gm_detect.pose_detector_node", {
+        nodes.append(with_downstream_wait(NodeSpec("pose_detector", "gm_detect.pose_detector_node", {
             "mode": "live", "image_topic": raw_topic, "compressed_topic": cmp_topic,
-            "frame_index_source": "epoch", "nominal_fps": FPS}))
+            "frame_index_source": "epoch", "nominal_fps": FPS}), listeners))
     if use_odometry:
-        nodes.append(NodeSpec("gm_odometry", "gm_odometry.node", {
+        nodes.append(with_downstream_wait(NodeSpec("gm_odometry", "gm_odometry.node", {
             "image_topic": raw_topic or "/camera/image_unused", "compressed_topic": cmp_topic,
             "frame_index_source": "epoch", "nominal_fps": FPS, "image_reliability": "best_effort",
-            "image_queue_depth": LIVE_IMAGE_QUEUE}))
+            "image_queue_depth": LIVE_IMAGE_QUEUE}), listeners))
     est = {"variant": variant, **LIVE_ESTIMATOR, **(estimator_params or {})}
     nodes.append(NodeSpec("gm_estimator", "gm_estimator.estimator.node", est))
     if camera_sim:
-        # The simulated camera waits for its subscribers: let the detector and odometry subscribe only once
-        # the estimator hears them, so the stream's first frames are not lost at start.
-        for n in nodes:
-            if n.module in ("gm_detect.simulated_detector_node", "gm_detect.pose_detector_node", "gm_odometry.node"):
-                n.params["wait_for_downstream"] = 1
         sim = {"bag": camera_sim, "fps": FPS, "loop": bool(loop), "output": sim_output,
                "ground_truth": detector == "simulated", "start_delay_s": 1.0, "wait_for_subscribers_s": 120.0,
                "wait_for_publishers": [ESTIMATE_TOPIC],

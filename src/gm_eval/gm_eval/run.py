@@ -47,7 +47,7 @@ import numpy as np
 import yaml
 
 from gm_detect.bag import BagError, BagReader
-from gm_eval.graph import GraphRunner, GraphSpec, NodeSpec
+from gm_eval.graph import GraphRunner, GraphSpec, NodeSpec, with_downstream_wait
 from gm_estimator.estimator.config import VARIANTS as ESTIMATOR_VARIANTS
 from gm_estimator.geometry import quat_to_matrix
 
@@ -124,9 +124,9 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
         "bag": out, "topics": list(recorded), "types": [f"{t}={m}" for t, m in recorded.items()]})
     # Per-frame streams each go to the recorder and, where there is one, the estimator.
     listeners = 1 + int(uses_estimator)
-    nodes = [recorder, _listened(det, listeners)]
+    nodes = [recorder, with_downstream_wait(det, listeners)]
     if uses_odometry:
-        nodes.append(_listened(NodeSpec("gm_odometry", "gm_odometry.node", {
+        nodes.append(with_downstream_wait(NodeSpec("gm_odometry", "gm_odometry.node", {
             "compressed_topic": IMAGE_TOPIC, "image_queue_depth": ODOMETRY_QUEUE_DEPTH}), listeners))
     pace = {"pace_topics": ["/odometry/delta"], "max_ahead": PACE_MAX_AHEAD}
     if uses_estimator:
@@ -210,15 +210,8 @@ def _build_static_graph(bag: str, out: str, mode: str, detector: str, estimator_
         "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": PLAYER_WAIT_S,
         "pace_stall_s": PACE_STALL_S, "pace_source": IMAGE_TOPIC,
         "pace_topics": [ESTIMATE_TOPIC], "max_ahead": int(cfg.update_frames) + PACE_MARGIN})
-    return GraphSpec([recorder, _listened(det, 2), estimator, player], exit_when=["gm_player"], stop_delay_s=3.0)
-
-
-def _listened(node: NodeSpec, listeners: int) -> NodeSpec:
-    """``node`` set to subscribe to its inputs only once its per-frame outputs have ``listeners`` matched
-    subscribers (`ros_runtime.subscribe_when_heard`): the player waits for those subscriptions, so no
-    detection or delta is published before the recorder and the estimator listen."""
-    node.params["wait_for_downstream"] = int(listeners)
-    return node
+    return GraphSpec([recorder, with_downstream_wait(det, 2), estimator, player], exit_when=["gm_player"],
+                     stop_delay_s=3.0)
 
 
 def known_camera_params(bag: str, params: dict) -> tuple[dict, dict]:
