@@ -80,6 +80,39 @@ def test_stance_foot_path_recovers_a_camera_moving_past_a_static_foot():
     assert abs(est[0, 2] - 1.5) < 1e-9  # the foot defines ground height 0
 
 
+def test_stance_foot_is_the_one_moving_back_against_the_hips_even_when_the_swing_foot_is_lower():
+    """Initialisation step 3 while walking: the planted foot moves backwards relative to the hips, the
+    swinging one forwards. A swing foot that looks lower (detector noise) must not be taken for the
+    stance foot, or the camera path comes out too short (the earlier lower-foot rule)."""
+    T, v = 20, 0.03  # m per frame, along +x (the body faces +x: its left hip is at +y)
+    t = np.arange(T)[:, None]
+    hips_w = np.concatenate([v * t, np.zeros((T, 1)), np.full((T, 1), 0.9)], 1)
+    right_w = np.repeat(np.array([[0.1, -0.1, 0.0]]), T, 0)                          # planted
+    left_w = np.concatenate([2 * v * t - 0.1, np.full((T, 1), 0.1), np.full((T, 1), -0.02)], 1)  # swinging, "lower"
+    centres = np.concatenate([v * t, np.full((T, 1), -3.0), np.full((T, 1), 1.5)], 1)  # following camera
+    R = np.repeat(np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])[None], T, 0)
+    to_cam = lambda p: np.einsum("tji,tj->ti", R, p - centres)  # noqa: E731
+    lm = np.zeros((T, 33, 3))
+    lm[:] = to_cam(hips_w + [0.0, 0.0, 0.5])[:, None]
+    lm[:, init.L_HIP], lm[:, init.R_HIP] = to_cam(hips_w + [0, 0.1, 0]), to_cam(hips_w - [0, 0.1, 0])
+    for side, foot in ((0, left_w), (1, right_w)):
+        for i in init.FOOT_LANDMARKS[side]:
+            lm[:, i] = to_cam(foot)
+    assert (init.stance_foot_by_hip_motion(lm, R) == 1).all()
+    est = init.stance_foot_camera_path(lm, R, np.ones(T, bool), smooth_frames=1, rule="hip_motion")
+    assert np.allclose(est[:, :2] - est[0, :2], centres[:, :2] - centres[0, :2], atol=1e-9)
+    lower = init.stance_foot_camera_path(lm, R, np.ones(T, bool), smooth_frames=1, rule="lower_foot")
+    assert lower[-1, 0] - lower[0, 0] < 0  # the lower-foot rule follows the swing foot: the camera goes backwards
+
+
+def test_stance_rule_auto_uses_hip_motion_only_with_a_known_focal():
+    assert EstimatorConfig().resolved_stance_rule == "lower_foot"
+    assert EstimatorConfig(focal_px=480.0).resolved_stance_rule == "hip_motion"
+    assert EstimatorConfig(focal_px=480.0, stance_rule="lower_foot").resolved_stance_rule == "lower_foot"
+    with pytest.raises(ValueError, match="stance_rule"):
+        EstimatorConfig(stance_rule="highest_foot")
+
+
 @pytest.mark.parametrize("kind,expected", [("zero", [0, 0, 0]), ("constant", [20, 20, 20]), ("linear", [20, 40, 60])])
 def test_bias_schedules_of_table_5_2(kind, expected):
     s = BiasSchedule(kind, 20.0)

@@ -15,6 +15,7 @@ VARIANTS: dict[str, dict] = {
     "complete": dict(fixed_ground=False, use_step_planes=True, use_odometry=True),
 }
 SCHEDULES = ("zero", "constant", "linear")
+STANCE_RULE_CHOICES = ("auto", "lower_foot", "hip_motion")
 
 
 @dataclass
@@ -25,6 +26,7 @@ class EstimatorConfig:
     fps: float = 30.0
     # initialisation
     initial_vfov_deg: float = 80.0
+    stance_rule: str = "auto"
     # optimisation
     iterations: int = 90  # dev d1-d10: 60 -> 90 (and 20 -> 30 below) lowered subject error 105 -> 93 mm at ~1.1x the time
     refine_iterations: int = 30
@@ -85,6 +87,18 @@ class EstimatorConfig:
             raise ValueError(f"focal_px must be >= 0 (0 = estimate), got {self.focal_px}")
         if not 1.0 <= self.initial_vfov_deg <= 170.0:
             raise ValueError(f"initial_vfov_deg {self.initial_vfov_deg} outside [1, 170]")
+        if self.stance_rule not in STANCE_RULE_CHOICES:
+            raise ValueError(f"stance_rule {self.stance_rule!r}: one of {', '.join(STANCE_RULE_CHOICES)}")
+
+    @property
+    def resolved_stance_rule(self) -> str:
+        """The initialisation's stance-foot rule. ``auto`` takes ``hip_motion`` when the focal length is known
+        (dev bags d1-d10 at their true focal: subject error 100.5 -> 85.8 mm) and ``lower_foot`` when it is
+        estimated: there the first window's focal starts long and ``hip_motion``'s faster camera path then
+        overshoots (dev d1-d8: 98.4 -> 108.8 mm), while ``lower_foot``'s short one happens to cancel it."""
+        if self.stance_rule != "auto":
+            return self.stance_rule
+        return "hip_motion" if self.focal_px > 0 else "lower_foot"
 
     @classmethod
     def for_variant(cls, variant: str, **overrides) -> "EstimatorConfig":
@@ -101,6 +115,8 @@ DESCRIPTIONS: dict[str, str] = {
     "stride_frames": "frames between window starts; window_frames - stride_frames overlap and are blended",
     "fps": "frame rate of the input, Hz (the cVAE runs at 30 Hz)",
     "initial_vfov_deg": "vertical field of view the focal length starts from, deg",
+    "stance_rule": "how the initial camera path picks the stance foot: lower_foot, hip_motion, or auto (hip_motion "
+                   "when the focal length is known, lower_foot when it is estimated)",
     "iterations": "Adam iterations of the first pass over a window",
     "refine_iterations": "Adam iterations after each odometry answer (5.5.2)",
     "cold_start_factor": "first-pass iterations of a window with no previous window to start from (the first "

@@ -8,8 +8,8 @@ Steps, all per window of T frames:
 2. ``up_in_camera``: world "up" in camera axes from the mean torso and leg directions of the local
    pose (over a gait cycle they average to the vertical; leaning shifts it by a few degrees, which
    the optimisation corrects through L_rep and the motion prior).
-3. ``stance_foot_camera_path``: camera centres from the assumption that the lower foot does not move
-   in the world (a person is a legged odometer): C_{t+1} - C_t = R_t f_t - R_{t+1} f_{t+1} for the
+3. ``stance_foot_camera_path``: camera centres from the assumption that the stance foot (the lower one,
+   or the one moving back against the hips: ``STANCE_RULES``) does not move in the world (a person is a legged odometer): C_{t+1} - C_t = R_t f_t - R_{t+1} f_{t+1} for the
    stance foot's camera-frame position f, smoothed. This gives the camera translation a metric scale
    (the body's) where the cVAE would otherwise start from a static camera and have to climb out of
    the "walking in place" basin.
@@ -37,6 +37,8 @@ FOOT_LANDMARKS = ((_B["left_heel"], _B["left_foot_index"]), (_B["right_heel"], _
 
 MIN_LIFT_LANDMARKS = 4
 """Landmarks with 2D and 3D confidence needed to place a frame's pose in depth."""
+STANCE_RULES = ("lower_foot", "hip_motion")
+"""How ``stance_foot_camera_path`` picks the stance foot (its docstring)."""
 STANCE_SMOOTH_FRAMES = 9
 """Moving-average length of the stance-foot camera velocity (depth from 2D scale is noisy)."""
 LANDMARK_SMOOTH_FRAMES = 5
@@ -126,20 +128,33 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def stance_foot_camera_path(landmarks_cam: np.ndarray, R_wc: np.ndarray, detected: np.ndarray,
-                            smooth_frames: int = STANCE_SMOOTH_FRAMES) -> np.ndarray:
+                            smooth_frames: int = STANCE_SMOOTH_FRAMES, rule: str = "lower_foot") -> np.ndarray:
     """Camera centres (T, 3) m from a static stance foot; frame 0's centre is at x = y = 0 with the
     frame-0 lower foot at z = 0 (so the world ground starts at height 0).
 
     landmarks_cam (T, 33, 3) camera coordinates; R_wc (T, 3, 3) camera orientations; detected (T,).
+    ``rule`` picks the stance foot between frames t and t + 1 (:data:`STANCE_RULES`):
+
+    * ``lower_foot``: the lower of the two feet;
+    * ``hip_motion``: the foot moving most *backwards relative to the hips* along the body's facing
+      direction (:func:`stance_foot_by_hip_motion`). A planted foot moves back against the hips at walking
+      speed; the swinging one moves forwards. Under several cm of detector noise the lower foot is nearly a
+      coin toss, and taking the swing foot makes the camera path too short. The mean ratio of a window's
+      initial camera displacement to the truth on the dev bags d1-d10 was 0.75 with ``lower_foot`` and
+      0.92 with ``hip_motion``. The optimisation does not correct that speed afterwards (README, *Measured
+      numbers*, sixth session).
     """
+    if rule not in STANCE_RULES:
+        raise ValueError(f"stance rule {rule!r}: one of {', '.join(STANCE_RULES)}")
     T = landmarks_cam.shape[0]
     feet = np.stack([landmarks_cam[:, list(ids)].mean(1) for ids in FOOT_LANDMARKS], 1)  # (T, 2, 3)
     fw = np.einsum("tij,tfj->tfi", R_wc, feet)  # camera-centred, world axes
+    stance = stance_foot_by_hip_motion(landmarks_cam, R_wc) if rule == "hip_motion" else np.argmin(fw[:-1, :, 2], axis=1)
     vel = np.zeros((max(T - 1, 0), 3))
     ok = np.zeros(max(T - 1, 0), bool)
     for t in range(T - 1):
         if detected[t] and detected[t + 1]:
-            s = int(np.argmin(fw[t, :, 2]))
+            s = int(stance[t])
             vel[t] = fw[t, s] - fw[t + 1, s]
             ok[t] = True
     if T > 1:
@@ -150,6 +165,28 @@ def stance_foot_camera_path(landmarks_cam: np.ndarray, R_wc: np.ndarray, detecte
     ground = fw[first[0], :, 2].min() + c[first[0], 2] if len(first) else -1.5
     c[:, 2] -= ground
     return c
+
+
+def stance_foot_by_hip_motion(landmarks_cam: np.ndarray, R_wc: np.ndarray) -> np.ndarray:
+    """(T - 1,) index (0 = left, 1 = right) of the stance foot between frames t and t + 1.
+
+    The foot (mean of heel and toe landmarks) whose hip-relative displacement, in world axes, points
+    furthest backwards along the body's horizontal facing direction (the hip line crossed with world
+    up; the body faces away from its right-to-left hip vector turned by -90 deg about z).
+    landmarks_cam (T, 33, 3) camera coordinates; R_wc (T, 3, 3).
+    """
+    T = landmarks_cam.shape[0]
+    if T < 2:
+        return np.zeros(0, int)
+    feet = np.stack([landmarks_cam[:, list(ids)].mean(1) for ids in FOOT_LANDMARKS], 1)
+    hips = 0.5 * (landmarks_cam[:, L_HIP] + landmarks_cam[:, R_HIP])
+    rel = np.einsum("tij,tfj->tfi", R_wc, feet - hips[:, None])
+    left = np.einsum("tij,tj->ti", R_wc, landmarks_cam[:, L_HIP] - landmarks_cam[:, R_HIP])
+    forward = np.cross(left, np.array([0.0, 0.0, 1.0]))
+    forward[:, 2] = 0.0
+    forward /= np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
+    backwards_speed = -np.einsum("tfi,ti->tf", rel[1:] - rel[:-1], forward[:-1])
+    return np.argmax(backwards_speed, axis=1)
 
 
 @dataclass

@@ -228,7 +228,8 @@ class WindowOptimizer:
                 use = cfg.use_odometry and odometry is not None and bool(odometry.rot_valid[t - 1])
                 R_wc[t] = R_wc[t - 1] @ odometry.rotation[t - 1].T if use else R_wc[t - 1]
             pc = init.smooth_over_time(obs.local3d + tau[:, None], init.LANDMARK_SMOOTH_FRAMES)
-            C = torch.as_tensor(init.stance_foot_camera_path(pc, R_wc.double().numpy(), obs.detected), dtype=torch.float32)
+            C = init.stance_foot_camera_path(pc, R_wc.double().numpy(), obs.detected, rule=cfg.resolved_stance_rule)
+            C = torch.as_tensor(C, dtype=torch.float32)
             if cfg.use_odometry and odometry is not None and T > 1:
                 C = _odometry_directed_path(C, R_wc, odometry)
             if cfg.fixed_camera:
