@@ -13,7 +13,8 @@ from ..rosproc import SpinningNode, start_node, stop, wait_for
 from .synthetic_window import IMAGE_SIZE, walk_scene
 
 FAST = {"window_frames": 12, "stride_frames": 6, "iterations": 3, "refine_iterations": 1, "max_refinements": 2,
-        "converge_rotation_deg": 0.0, "flush_idle_s": 1.0}
+        "converge_rotation_deg": 0.0, "flush_idle_s": 1.0,
+        "cold_focal_wait_frames": 0}  # no focal self-calibration comes in these tests
 
 
 def _publish_frames(sn, frames, period=0.02):

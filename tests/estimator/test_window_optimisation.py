@@ -75,6 +75,7 @@ def test_fixed_ground_variant_needs_a_model_trained_for_it(model):
 
 
 def _run_sliding(model, frames, deltas, request=None, **kw):
+    kw.setdefault("cold_focal_wait_frames", 0)  # no focal self-calibration comes in these tests
     cfg = EstimatorConfig.for_variant(kw.pop("variant", "cvae_ransac"), **kw)
     out, reports = [], []
     est = SlidingWindowEstimator(model, cfg, request, out.append, reports.append)
@@ -106,6 +107,32 @@ def test_a_cold_window_gets_a_longer_first_pass_than_a_warm_started_one(model):
     _, reports, _ = _run_sliding(model, frames, deltas, variant="cvae", window_frames=12, stride_frames=8,
                                  iterations=3, cold_start_factor=2.0)
     assert [r.iterations for r in reports[:2]] == [6, 3]
+
+
+def test_a_cold_window_waits_a_bounded_time_for_the_focal_self_calibration(model):
+    """The first window's focal sets the depth scale the later windows keep, so it waits (at most
+    cold_focal_wait_frames more frames) for odometry's self-calibration, and starts from it."""
+    frames, deltas, _ = walk_scene(30, seed=1)
+    cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=12, stride_frames=8, iterations=1,
+                                      refine_iterations=0, max_refinements=0, cold_focal_wait_frames=6)
+    from gm_estimator.geometry import focal_from_vfov
+    default_focal = focal_from_vfov(cfg.initial_vfov_deg, frames[0].image_size[1])
+    for with_prior in (False, True):
+        out = []
+        est = SlidingWindowEstimator(model, cfg, None, out.append, None)
+        for d in deltas:
+            est.add_delta(d)
+        ran_at = None
+        for k, f in enumerate(frames):
+            if with_prior and k == 14:
+                est.set_focal_prior(500.0, 0.1)
+            est.add_frame(f)
+            if ran_at is None and est.reports:
+                ran_at = k
+        # without a prior: the full window (12) plus the 6-frame wait; with one arriving at frame 14: at once
+        assert ran_at == (14 if with_prior else 17)
+        # one Adam step moves log f by about focal_lr (1 %): the window starts from the prior, or the default
+        assert out[0].focal_px == pytest.approx(500.0 if with_prior else default_focal, rel=0.03)
 
 
 def test_refinement_sends_growing_biases_and_uses_the_answers(model):

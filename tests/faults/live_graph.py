@@ -18,7 +18,7 @@ FAST_LIVE_ESTIMATOR = {
     "variant": "complete", "window_frames": 12, "stride_frames": 6, "iterations": 3, "refine_iterations": 1,
     "max_refinements": 1, "converge_rotation_deg": 0.0, "odometry_timeout_s": 1.0, "delta_wait_s": 0.2,
     "flush_idle_s": 1.0, "provisional_estimates": True, "first_pass_estimates": True, "max_lag_s": 2.0,
-    "max_gap_frames": 4, "diagnostics_period_s": 0.5, "status_log_period_s": 2.0,
+    "max_gap_frames": 4, "diagnostics_period_s": 0.5, "status_log_period_s": 2.0, "cold_focal_wait_frames": 0,
 }
 NODES = {
     "estimator": ("gm_estimator.estimator.node", FAST_LIVE_ESTIMATOR),

@@ -52,6 +52,8 @@ LIVE_ESTIMATOR = {
     # A doubled first pass after every chain restart made the live chain fall further behind (1-min soak:
     # optimised p50 1.94 s and 49 % of frames with factor 2, 1.56 s and 64 % with 1).
     "cold_start_factor": 1.0,
+    # Live output must not wait a second for the focal self-calibration (replays do: gm-run).
+    "cold_focal_wait_frames": 0,
     "odometry_timeout_s": 1.0, "delta_wait_s": 0.3, "flush_idle_s": 1.0, "shutdown_timeout_s": 30.0,
     "provisional_estimates": True, "first_pass_estimates": True, "max_lag_s": 1.0, "max_gap_frames": 4,
 }

@@ -149,9 +149,11 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
                 raise RunError(f"variant {variant!r} needs cVAE weights trained with `gm-train-cvae --fixed-ground`; "
                                f"{params.get('weights')} uses z-traversal")
         nodes.append(NodeSpec("gm_estimator", "gm_estimator.estimator.node", params))
-        ahead = cfg.window_frames + cfg.stride_frames + PACE_MARGIN
+        # a cold window may wait cold_focal_wait_frames beyond a full window for the focal self-calibration
+        ahead = cfg.window_frames + max(cfg.stride_frames, cfg.cold_focal_wait_frames) + PACE_MARGIN
         if ahead > ODOMETRY_QUEUE_DEPTH:
-            raise RunError(f"window_frames + stride_frames = {ahead - PACE_MARGIN} exceeds what gm-run queues "
+            raise RunError(f"window_frames + max(stride_frames, cold_focal_wait_frames) = {ahead - PACE_MARGIN} exceeds "
+                           f"what gm-run queues "
                            f"({ODOMETRY_QUEUE_DEPTH - PACE_MARGIN})")
         pace = {"pace_topics": [ESTIMATE_TOPIC] + (["/odometry/delta"] if uses_odometry else []), "max_ahead": ahead}
     player = NodeSpec("gm_player", "gm_eval.player", {

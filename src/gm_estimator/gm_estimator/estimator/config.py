@@ -23,6 +23,7 @@ class EstimatorConfig:
     # windows (5.4.3 sliding window)
     window_frames: int = 45
     stride_frames: int = 30
+    cold_focal_wait_frames: int = 30  # dev d1-d10: subject 93.2 -> 90.3 mm (d8 127.6 -> 85.8); held-out unchanged
     fps: float = 30.0
     # initialisation
     initial_vfov_deg: float = 80.0
@@ -77,6 +78,8 @@ class EstimatorConfig:
             raise ValueError(f"window_frames must be >= 4, got {self.window_frames}")
         if not self.cold_start_factor >= 1.0:
             raise ValueError(f"cold_start_factor must be >= 1, got {self.cold_start_factor}")
+        if self.cold_focal_wait_frames < 0:
+            raise ValueError(f"cold_focal_wait_frames must be >= 0, got {self.cold_focal_wait_frames}")
         if not 1 <= self.stride_frames <= self.window_frames - 1:
             raise ValueError(f"stride_frames must be in [1, window_frames - 1], got {self.stride_frames}")
         if self.schedule not in SCHEDULES:
@@ -113,6 +116,8 @@ class EstimatorConfig:
 DESCRIPTIONS: dict[str, str] = {
     "window_frames": "frames per optimisation window (sliding window, 5.4.3)",
     "stride_frames": "frames between window starts; window_frames - stride_frames overlap and are blended",
+    "cold_focal_wait_frames": "a cold window (the first, or after a restart) waits up to this many more frames for "
+                              "odometry's focal self-calibration before it starts (0 = never waits)",
     "fps": "frame rate of the input, Hz (the cVAE runs at 30 Hz)",
     "initial_vfov_deg": "vertical field of view the focal length starts from, deg",
     "stance_rule": "how the initial camera path picks the stance foot: lower_foot, hip_motion, or auto (hip_motion "

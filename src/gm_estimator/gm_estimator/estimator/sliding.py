@@ -147,8 +147,19 @@ class SlidingWindowEstimator:
         if self.frames and frame.frame_index <= self.frames[-1].frame_index:
             raise ValueError(f"frame {frame.frame_index} after {self.frames[-1].frame_index}: frames must increase")
         self.frames.append(frame)
-        while len(self.frames) - self._window_start() >= self.config.window_frames:
+        while self._window_ready():
             self._run_window(self._window_start(), self.config.window_frames)
+
+    def _window_ready(self) -> bool:
+        """A full window is buffered; a cold one (no previous window) also waits, for at most
+        ``cold_focal_wait_frames`` more frames, for odometry's focal self-calibration, because the focal it
+        starts from sets the depth, hence the walking speed, that the optimisation keeps."""
+        buffered = len(self.frames) - self._window_start()
+        cfg = self.config
+        if buffered < cfg.window_frames:
+            return False
+        waits = (self.prev is None and cfg.use_odometry and cfg.focal_px <= 0 and self.optimizer.focal_prior is None)
+        return not waits or buffered >= cfg.window_frames + cfg.cold_focal_wait_frames
 
     def add_delta(self, delta: OdometryDelta) -> None:
         """Unbiased odometry delta (iteration 0) for a frame pair."""
