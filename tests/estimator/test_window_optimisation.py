@@ -9,6 +9,7 @@ from gm_estimator.estimator.config import EstimatorConfig
 from gm_estimator.estimator.observations import WindowObservations
 from gm_estimator.estimator.sliding import SlidingWindowEstimator
 from gm_estimator.estimator.window import WindowOdometry, WindowOptimizer
+from gm_estimator.geometry import focal_from_vfov
 from gm_eval.metrics import camera_path_error, subject_position_error
 
 from .synthetic_window import walk_scene
@@ -115,7 +116,6 @@ def test_a_cold_window_waits_a_bounded_time_for_the_focal_self_calibration(model
     frames, deltas, _ = walk_scene(30, seed=1)
     cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=12, stride_frames=8, iterations=1,
                                       refine_iterations=0, max_refinements=0, cold_focal_wait_frames=6)
-    from gm_estimator.geometry import focal_from_vfov
     default_focal = focal_from_vfov(cfg.initial_vfov_deg, frames[0].image_size[1])
     for with_prior in (False, True):
         out = []

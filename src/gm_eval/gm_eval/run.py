@@ -152,9 +152,8 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
         # a cold window may wait cold_focal_wait_frames beyond a full window for the focal self-calibration
         ahead = cfg.window_frames + max(cfg.stride_frames, cfg.cold_focal_wait_frames) + PACE_MARGIN
         if ahead > ODOMETRY_QUEUE_DEPTH:
-            raise RunError(f"window_frames + max(stride_frames, cold_focal_wait_frames) = {ahead - PACE_MARGIN} exceeds "
-                           f"what gm-run queues "
-                           f"({ODOMETRY_QUEUE_DEPTH - PACE_MARGIN})")
+            raise RunError(f"window_frames + max(stride_frames, cold_focal_wait_frames) = {ahead - PACE_MARGIN} "
+                           f"exceeds what gm-run queues ({ODOMETRY_QUEUE_DEPTH - PACE_MARGIN})")
         pace = {"pace_topics": [ESTIMATE_TOPIC] + (["/odometry/delta"] if uses_odometry else []), "max_ahead": ahead}
     player = NodeSpec("gm_player", "gm_eval.player", {
         "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": PLAYER_WAIT_S,

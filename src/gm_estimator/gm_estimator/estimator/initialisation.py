@@ -9,8 +9,9 @@ Steps, all per window of T frames:
    pose (over a gait cycle they average to the vertical; leaning shifts it by a few degrees, which
    the optimisation corrects through L_rep and the motion prior).
 3. ``stance_foot_camera_path``: camera centres from the assumption that the stance foot (the lower one,
-   or the one moving back against the hips: ``STANCE_RULES``) does not move in the world (a person is a legged odometer): C_{t+1} - C_t = R_t f_t - R_{t+1} f_{t+1} for the
-   stance foot's camera-frame position f, smoothed. This gives the camera translation a metric scale
+   or the one moving back against the hips: ``STANCE_RULES``) does not move in the world (a person is a
+   legged odometer): C_{t+1} - C_t = R_t f_t - R_{t+1} f_{t+1} for the stance foot's camera-frame
+   position f, smoothed. This gives the camera translation a metric scale
    (the body's) where the cVAE would otherwise start from a static camera and have to climb out of
    the "walking in place" basin.
 4. ``fit_skeleton``: per-frame inverse kinematics of the skeleton to the world landmarks (batched
@@ -127,6 +128,11 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / max(float(np.linalg.norm(v)), 1e-9)
 
 
+def _foot_positions(landmarks_cam: np.ndarray) -> np.ndarray:
+    """(T, 33, 3) landmarks -> (T, 2, 3) left and right foot (mean of heel and toe), same frame."""
+    return np.stack([landmarks_cam[:, list(ids)].mean(1) for ids in FOOT_LANDMARKS], 1)
+
+
 def stance_foot_camera_path(landmarks_cam: np.ndarray, R_wc: np.ndarray, detected: np.ndarray,
                             smooth_frames: int = STANCE_SMOOTH_FRAMES, rule: str = "lower_foot") -> np.ndarray:
     """Camera centres (T, 3) m from a static stance foot; frame 0's centre is at x = y = 0 with the
@@ -147,7 +153,7 @@ def stance_foot_camera_path(landmarks_cam: np.ndarray, R_wc: np.ndarray, detecte
     if rule not in STANCE_RULES:
         raise ValueError(f"stance rule {rule!r}: one of {', '.join(STANCE_RULES)}")
     T = landmarks_cam.shape[0]
-    feet = np.stack([landmarks_cam[:, list(ids)].mean(1) for ids in FOOT_LANDMARKS], 1)  # (T, 2, 3)
+    feet = _foot_positions(landmarks_cam)
     fw = np.einsum("tij,tfj->tfi", R_wc, feet)  # camera-centred, world axes
     stance = stance_foot_by_hip_motion(landmarks_cam, R_wc) if rule == "hip_motion" else np.argmin(fw[:-1, :, 2], axis=1)
     vel = np.zeros((max(T - 1, 0), 3))
@@ -178,7 +184,7 @@ def stance_foot_by_hip_motion(landmarks_cam: np.ndarray, R_wc: np.ndarray) -> np
     T = landmarks_cam.shape[0]
     if T < 2:
         return np.zeros(0, int)
-    feet = np.stack([landmarks_cam[:, list(ids)].mean(1) for ids in FOOT_LANDMARKS], 1)
+    feet = _foot_positions(landmarks_cam)
     hips = 0.5 * (landmarks_cam[:, L_HIP] + landmarks_cam[:, R_HIP])
     rel = np.einsum("tij,tfj->tfi", R_wc, feet - hips[:, None])
     left = np.einsum("tij,tj->ti", R_wc, landmarks_cam[:, L_HIP] - landmarks_cam[:, R_HIP])
