@@ -105,9 +105,10 @@ def test_stance_foot_is_the_one_moving_back_against_the_hips_even_when_the_swing
     assert lower[-1, 0] - lower[0, 0] < 0  # the lower-foot rule follows the swing foot: the camera goes backwards
 
 
-def test_stance_rule_auto_uses_hip_motion_only_with_a_known_focal():
-    assert EstimatorConfig().resolved_stance_rule == "lower_foot"
-    assert EstimatorConfig(focal_px=480.0).resolved_stance_rule == "hip_motion"
+def test_stance_rule_auto_uses_hip_motion_with_a_known_focal_or_observed_contacts():
+    assert EstimatorConfig().resolved_stance_rule == "hip_motion"
+    assert EstimatorConfig(observed_contacts=False).resolved_stance_rule == "lower_foot"
+    assert EstimatorConfig(focal_px=480.0, observed_contacts=False).resolved_stance_rule == "hip_motion"
     assert EstimatorConfig(focal_px=480.0, stance_rule="lower_foot").resolved_stance_rule == "lower_foot"
     with pytest.raises(ValueError, match="stance_rule"):
         EstimatorConfig(stance_rule="highest_foot")

@@ -216,7 +216,9 @@ def test_fixed_ground_variant_runs_on_its_own_weights(scene):
     state = opt.initialise(WindowObservations.stack(frames))
     before = np.nanmean(opt.optimise(state, 0).reprojection_px.numpy())
     after = opt.optimise(state, 30)
-    assert np.nanmean(after.reprojection_px.numpy()) < 0.6 * before
+    # 0.67 when written: holding the observed stance foot still trades a little reprojection for the path
+    # (0.57 and subject 45 mm without observed contacts, 33 mm with them)
+    assert np.nanmean(after.reprojection_px.numpy()) < 0.75 * before
     assert subject_position_error(after.root_trans.numpy(), truth["root"]).error_mm < 150
 
 
@@ -239,3 +241,45 @@ def test_a_camera_odometry_calls_static_is_reported_static(model, verdict):
     r = opt.optimise(opt.initialise(obs, odo), cfg.iterations, odo)
     extent = float(np.ptp(r.centre.numpy(), axis=0).max())
     assert (extent < 0.02) if verdict else (extent > 0.05), extent
+
+
+def _true_single_support(truth) -> np.ndarray:
+    """(T, 2) bool: frame t's foot is planted (moved < 0.3 m/s since t-1) while the other one swings."""
+    from gm_estimator.estimator.losses import FOOT_JOINTS
+
+    feet = truth["joints"][:, list(FOOT_JOINTS)]
+    speed = np.r_[np.zeros((1, 2)), np.linalg.norm(np.diff(feet, axis=0), axis=-1) * 30.0]
+    planted = speed < 0.3
+    return planted & ~planted[:, ::-1]
+
+
+def test_observed_contacts_mark_the_planted_foot_of_the_walk(model):
+    """The skating term's observed contacts (5.4.3, HuMoR's contact term): one foot per frame pair, the
+    one the detections show moving back against the hips, which is the truly planted foot in single support."""
+    scene = walk_scene(45, seed=3)
+    opt, state, _, truth = _window(model, scene, observed_contacts=True)
+    sc = state.stance_contact.numpy()
+    assert sc.shape == (45, 2) and sc[0].sum() == 0 and (sc[1:].sum(1) == 1).all()
+    single = _true_single_support(truth)
+    frames = single.any(1)
+    agree = (sc[frames] * single[frames]).sum(1)
+    assert frames.sum() >= 10 and agree.mean() >= 0.8, (frames.sum(), agree.mean())
+    _, plain, _, _ = _window(model, scene, observed_contacts=False)
+    assert plain.stance_contact is None
+
+
+def test_observed_contacts_keep_the_planted_foot_still(model):
+    """With the observed stance foot in the skating term the estimate's planted foot slides less."""
+    from gm_estimator.estimator.losses import FOOT_JOINTS
+
+    scene = walk_scene(45, seed=3)
+    single = _true_single_support(scene[2])
+    slides = []
+    for observed in (False, True):
+        opt, state, odo, _ = _window(model, scene, observed_contacts=observed, w_skate=1000.0)
+        torch.manual_seed(0)
+        r = opt.optimise(state, 40, odo)
+        feet = r.joints[:, list(FOOT_JOINTS)].numpy()
+        step = np.r_[np.zeros((1, 2)), np.linalg.norm(np.diff(feet, axis=0), axis=-1)]
+        slides.append(float(step[single].mean()))
+    assert slides[1] < 0.85 * slides[0], slides  # 1.66 -> 1.29 cm/frame when written

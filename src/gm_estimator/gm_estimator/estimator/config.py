@@ -37,10 +37,10 @@ class EstimatorConfig:
     focal_lr: float = 0.01
     # loss weights (eq. 5.19 plus the prior and regularisers)
     w_rep: float = 1.0
-    w_pose: float = 20.0
+    w_pose: float = 40.0  # dev d1-d10 with observed contacts: MPJPE 45.0 -> 41.0 mm (20 -> 40), subject 81.8 -> 81.1
     w_shape: float = 0.01
     w_prior: float = 0.03
-    w_skate: float = 50.0
+    w_skate: float = 200.0  # with observed_contacts; dev d1-d10 50 / 200: subject 95.3 / 81.8 mm (hip_motion)
     w_step_plane: float = 1.0
     w_camera_smooth: float = 500.0
     w_overlap: float = 10.0
@@ -54,6 +54,7 @@ class EstimatorConfig:
     guess_iterations: int = 30
     robust_scale: float = 0.05
     kinematic_contacts: bool = True
+    observed_contacts: bool = True  # dev d1-d10 (w_skate 200, hip_motion): subject 90.3 -> 81.8 mm, camera 54.2 -> 49.3
     # iterative refinement with odometry (5.5.2)
     schedule: str = "linear"
     bias_k: float = 20.0
@@ -96,12 +97,14 @@ class EstimatorConfig:
     @property
     def resolved_stance_rule(self) -> str:
         """The initialisation's stance-foot rule. ``auto`` takes ``hip_motion`` when the focal length is known
-        (dev bags d1-d10 at their true focal: subject error 100.5 -> 85.8 mm) and ``lower_foot`` when it is
-        estimated: there the first window's focal starts long and ``hip_motion``'s faster camera path then
-        overshoots (dev d1-d8: 98.4 -> 108.8 mm), while ``lower_foot``'s short one happens to cancel it."""
+        (dev bags d1-d10 at their true focal: subject error 100.5 -> 85.8 mm) or the skating term holds the
+        observed stance foot (``observed_contacts``; dev d1-d10 with w_skate 200: 86.2 -> 81.8 mm), and
+        ``lower_foot`` otherwise: with an estimated focal and only the estimate's own contacts, ``hip_motion``'s
+        faster camera path overshoots the too-long first focal (dev d1-d10: 93.2 -> 112.9 mm), while
+        ``lower_foot``'s short one happens to cancel it."""
         if self.stance_rule != "auto":
             return self.stance_rule
-        return "hip_motion" if self.focal_px > 0 else "lower_foot"
+        return "hip_motion" if self.focal_px > 0 or self.observed_contacts else "lower_foot"
 
     @classmethod
     def for_variant(cls, variant: str, **overrides) -> "EstimatorConfig":
@@ -121,7 +124,7 @@ DESCRIPTIONS: dict[str, str] = {
     "fps": "frame rate of the input, Hz (the cVAE runs at 30 Hz)",
     "initial_vfov_deg": "vertical field of view the focal length starts from, deg",
     "stance_rule": "how the initial camera path picks the stance foot: lower_foot, hip_motion, or auto (hip_motion "
-                   "when the focal length is known, lower_foot when it is estimated)",
+                   "when the focal length is known or observed_contacts is on, else lower_foot)",
     "iterations": "Adam iterations of the first pass over a window",
     "refine_iterations": "Adam iterations after each odometry answer (5.5.2)",
     "cold_start_factor": "first-pass iterations of a window with no previous window to start from (the first "
@@ -147,6 +150,9 @@ DESCRIPTIONS: dict[str, str] = {
     "support_robust_m": "Geman-McClure scale of the support-height difference, m (steps well above it are free)",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
     "kinematic_contacts": "contacts for the skating term and L_S also from the estimate's slow feet, not only the cVAE head",
+    "observed_contacts": "the skating term also holds still the stance foot the detections show (the foot moving "
+                         "back against the hips, initialisation.stance_foot_by_hip_motion): the cVAE's contact head "
+                         "rarely fires on the optimised motion, and its jittery feet are rarely slow enough to count",
     "robust_scale": "Geman-McClure scale of the reprojection residual, fraction of image height",
     "schedule": "bias schedule b_i: zero, constant (k) or linear (i * k) (5.5.2, table 5.2)",
     "bias_k": "k of the bias schedule (thesis default 20)",

@@ -135,6 +135,7 @@ class WindowState:
     root_t: torch.Tensor          # (1, 3)
     local6: torch.Tensor          # (1, 23, 6)
     beta: torch.Tensor            # (1, K)
+    stance_contact: Optional[torch.Tensor] = None  # (T, 2) 1 for the observed stance foot (hip-motion rule)
     optimizer: Optional[torch.optim.Optimizer] = None
     prev_joints: Optional[torch.Tensor] = None   # (n, 24, 3) previous window's overlap frames
     prev_centre: Optional[torch.Tensor] = None   # (n, 3)
@@ -269,6 +270,11 @@ class WindowOptimizer:
             log_f=torch.tensor(math.log(unit_f)), z=z.clone(), x0=x0,
             root6=matrix_to_rot6d(local_rot[None, 0, 0]).clone(), root_t=root_trans[None, 0].clone(),
             local6=matrix_to_rot6d(local_rot[None, 0, 1:]).clone(), beta=beta.clone())
+        if cfg.observed_contacts and T > 1:
+            st_idx = init.stance_foot_by_hip_motion(pc, R_wc.double().numpy())
+            sc = torch.zeros(T, 2)
+            sc[torch.arange(1, T), torch.as_tensor(st_idx)] = 1.0  # the pair (t-1, t) is scored at frame t
+            state.stance_contact = sc
         state.guess_joints = joints[0].clone()
         if n_keep:
             state.prev_joints = prev.joints[prev_offset:prev_offset + n_keep].clone()
@@ -321,7 +327,8 @@ class WindowOptimizer:
         terms["shape"] = L.shape_loss(s.beta)
         terms["prior"] = L.prior_loss(r.prior_nll[0], self.model.config.latent)
         contact = L.contact_weights(j, r.contact_prob[0], cfg.fps, cfg.kinematic_contacts)
-        terms["skate"] = L.contact_skate_loss(j, contact)
+        skate_contact = contact if s.stance_contact is None else torch.maximum(contact, s.stance_contact)
+        terms["skate"] = L.contact_skate_loss(j, skate_contact)
         terms["camera_smooth"] = L.camera_smoothness_loss(R_wc, s.centre)
         terms["overlap"] = L.overlap_loss(j, s.centre, s.prev_joints, s.prev_centre)
         terms["upright"] = L.upright_loss(j)
