@@ -269,17 +269,19 @@ def test_observed_contacts_mark_the_planted_foot_of_the_walk(model):
 
 
 def test_observed_contacts_keep_the_planted_foot_still(model):
-    """With the observed stance foot in the skating term the estimate's planted foot slides less."""
+    """With the observed stance foot in a strong skating term the estimate's planted foot slides less.
+    Both runs start from the same guess (stance_rule pinned), so only the skating term's contacts differ."""
     from gm_estimator.estimator.losses import FOOT_JOINTS
 
     scene = walk_scene(45, seed=3)
     single = _true_single_support(scene[2])
     slides = []
     for observed in (False, True):
-        opt, state, odo, _ = _window(model, scene, observed_contacts=observed, w_skate=1000.0)
+        opt, state, odo, _ = _window(model, scene, observed_contacts=observed, stance_rule="hip_motion",
+                                     w_skate=1000.0)
         torch.manual_seed(0)
-        r = opt.optimise(state, 40, odo)
+        r = opt.optimise(state, 80, odo)
         feet = r.joints[:, list(FOOT_JOINTS)].numpy()
         step = np.r_[np.zeros((1, 2)), np.linalg.norm(np.diff(feet, axis=0), axis=-1)]
         slides.append(float(step[single].mean()))
-    assert slides[1] < 0.85 * slides[0], slides  # 1.66 -> 1.29 cm/frame when written
+    assert slides[1] < 0.8 * slides[0], slides  # 1.64 -> 1.07 cm/frame when written (seed 1: 1.77 -> 1.12)
