@@ -98,6 +98,11 @@ def test_duplicated_out_of_order_and_bursting_stamps_are_counted_not_fatal(graph
     g.start("camera")  # back to the clean looping camera for the next test
 
 
+RECORDER_LAG_S = 2.0
+"""How much later than the observer the recorder may receive an estimate on a loaded 2-core machine: with no
+allowance, a full-suite CI run once missed the estimates of the last second before the flush window."""
+
+
 def test_recorder_sigkill_keeps_every_estimate_flushed_before_the_signal(graph, tmp_path):
     g, obs = graph
     bag = tmp_path / "rec"
@@ -110,7 +115,7 @@ def test_recorder_sigkill_keeps_every_estimate_flushed_before_the_signal(graph, 
         time.sleep(2.0)  # discovery
         t_on = time.monotonic()
         wait_or_fail(lambda: len(obs.since(t_on)) >= 20, PHASE_TIMEOUT_S, g, "no estimates while recording")
-        time.sleep(2.0)
+        time.sleep(2.0 + RECORDER_LAG_S)
         t_kill = time.monotonic()
         rec.send_signal(signal.SIGKILL)
         rec.wait(10)
@@ -122,7 +127,8 @@ def test_recorder_sigkill_keeps_every_estimate_flushed_before_the_signal(graph, 
     with BagReader(tmp_path / "fixed") as r:
         got = {(m.frame_index, m.window_id, m.final, m.iteration) for _, _, m in r.messages(["/estimator/global"])}
     # every estimate the observer saw between recording start and the last flush before the kill is on disk
-    sure = [m for t, m in obs.estimates if t_on <= t <= t_kill - 2 * flush_s]
+    # (allowing the recorder, a separate subscriber, to receive it up to RECORDER_LAG_S after the observer)
+    sure = [m for t, m in obs.estimates if t_on <= t <= t_kill - 2 * flush_s - RECORDER_LAG_S]
     assert sure
     missing = [(m.frame_index, m.window_id) for m in sure
                if (m.frame_index, m.window_id, m.final, m.iteration) not in got]
