@@ -19,21 +19,13 @@ weight where it matters (README, *Measured numbers*, seventh session).
 """
 from __future__ import annotations
 
-import argparse
-import sys
-
 import numpy as np
+
+from window_recording import estimate_with_hooks, parse_args, report
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--bag", required=True, help="PFST-style bag with /gt/ topics")
-    ap.add_argument("--detections", required=True, help="recorded detections of that bag (gm-run output)")
-    ap.add_argument("--variant", default="complete")
-    ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE", help="estimator parameter")
-    ap.add_argument("--weights", default=None, help="cVAE weights (default: shipped)")
-    ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
-    a = ap.parse_args(argv)
+    a = parse_args(__doc__, argv)
 
     import torch
 
@@ -42,8 +34,6 @@ def main(argv=None) -> int:
     from gm_estimator.body.rotations import rot6d_to_matrix
     from gm_estimator.cvae.rollout import rollout
     from gm_estimator.estimator import losses as L
-    from gm_estimator.estimator import window as W
-    from gm_eval import offline
     from gm_eval.score import load_ground_truth
 
     gt = load_ground_truth(a.bag)
@@ -51,9 +41,8 @@ def main(argv=None) -> int:
     fps = float(gt.fps) if gt.fps else 30.0
     feet_idx = list(L.FOOT_JOINTS)
     last = {}
-    optimise = W.WindowOptimizer.optimise
 
-    def recording_optimise(self, s, iterations, odometry=None, b_ransac=0.0):
+    def recording_optimise(optimise, self, s, iterations, odometry=None, b_ransac=0.0):
         r = optimise(self, s, iterations, odometry, b_ransac)
         with torch.no_grad():
             ini = ego.InitialState(rot6d_to_matrix(s.root6), s.root_t, rot6d_to_matrix(s.local6))
@@ -66,11 +55,7 @@ def main(argv=None) -> int:
             "observed": None if s.stance_contact is None else s.stance_contact.numpy().copy()}
         return r
 
-    W.WindowOptimizer.optimise = recording_optimise
-    try:
-        offline.estimate_bag(a.bag, a.detections, offline._config(a.variant, a.set), a.weights, progress=False)
-    finally:
-        W.WindowOptimizer.optimise = optimise
+    estimate_with_hooks(a, optimise=recording_optimise)
 
     lines = ["| window | planted frames | head fires | kinematic fires | observed = planted (single support) | "
              "estimated planted-foot speed m/s |", "|---|---|---|---|---|---|"]
@@ -88,13 +73,8 @@ def main(argv=None) -> int:
         obs = "-" if w["observed"] is None or not single.any() else f"{float((w['observed'][single] > 0.5).mean()):.2f}"
         lines.append(f"| {w['frames'][0]}-{w['frames'][-1]} | {n} | {head:.2f} | {kin:.2f} | {obs} | "
                      f"{float(np.nanmean(est_speed[planted])) if n else float('nan'):.2f} |")
-    table = "\n".join(lines)
-    print(f"contacts seen by the skating term over truly planted feet ({a.bag}, variant {a.variant})")
-    print(table)
-    if a.out:
-        with open(a.out, "w") as fh:
-            fh.write(f"`python bench/estimator/window_contacts.py {' '.join(argv if argv is not None else sys.argv[1:])}`"
-                     f"\n\n{table}\n")
+    report("window_contacts.py", f"contacts seen by the skating term over truly planted feet ({a.bag}, variant "
+           f"{a.variant})", "\n".join(lines), a.out, argv)
     return 0
 
 

@@ -16,10 +16,9 @@ because the 2D terms cannot see the subject and the camera translating together 
 """
 from __future__ import annotations
 
-import argparse
-import sys
-
 import numpy as np
+
+from window_recording import estimate_with_hooks, parse_args, report
 
 
 def horizontal_displacement(path: np.ndarray) -> float:
@@ -28,23 +27,12 @@ def horizontal_displacement(path: np.ndarray) -> float:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--bag", required=True, help="PFST-style bag with /gt/ topics")
-    ap.add_argument("--detections", required=True, help="recorded detections of that bag (gm-run output)")
-    ap.add_argument("--variant", default="complete")
-    ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE", help="estimator parameter")
-    ap.add_argument("--weights", default=None, help="cVAE weights (default: shipped)")
-    ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
-    a = ap.parse_args(argv)
-
-    from gm_estimator.estimator import window as W
-    from gm_eval import offline
+    a = parse_args(__doc__, argv)
     from gm_eval.score import load_ground_truth
 
     windows = []
-    initialise, optimise = W.WindowOptimizer.initialise, W.WindowOptimizer.optimise
 
-    def recording_initialise(self, obs, odometry=None, prev=None, prev_offset=0):
+    def recording_initialise(initialise, self, obs, odometry=None, prev=None, prev_offset=0):
         s = initialise(self, obs, odometry, prev, prev_offset)
         n_keep = 0 if prev is None else min(prev.joints.shape[0] - prev_offset, obs.num_frames)
         windows.append({"frames": obs.frame_indices.copy(), "n_keep": n_keep,
@@ -52,16 +40,12 @@ def main(argv=None) -> int:
                         "passes": []})
         return s
 
-    def recording_optimise(self, s, iterations, odometry=None, b_ransac=0.0):
+    def recording_optimise(optimise, self, s, iterations, odometry=None, b_ransac=0.0):
         r = optimise(self, s, iterations, odometry, b_ransac)
         windows[-1]["passes"].append((r.joints[:, 0].numpy().copy(), r.centre.numpy().copy(), r.focal_px))
         return r
 
-    W.WindowOptimizer.initialise, W.WindowOptimizer.optimise = recording_initialise, recording_optimise
-    try:
-        offline.estimate_bag(a.bag, a.detections, offline._config(a.variant, a.set), a.weights, progress=False)
-    finally:
-        W.WindowOptimizer.initialise, W.WindowOptimizer.optimise = initialise, optimise
+    estimate_with_hooks(a, initialise=recording_initialise, optimise=recording_optimise)
 
     gt = load_ground_truth(a.bag)
     row_of = {int(f): k for k, f in enumerate(gt.frame_index)}
@@ -79,15 +63,9 @@ def main(argv=None) -> int:
             + f" | {horizontal_displacement(truth_centre):.2f} | {horizontal_displacement(w['guess_centre'][k:]):.2f} | "
             + " / ".join(f"{horizontal_displacement(p[1][k:]):.2f}" for p in passes)
             + " | " + " / ".join(f"{p[2]:.0f}" for p in passes) + " |")
-    table = "\n".join(lines)
-    print(f"horizontal displacement [m] over each window's new frames ({a.bag}, variant {a.variant})")
-    print(table)
-    if a.out:
-        with open(a.out, "w") as fh:
-            fh.write(f"`python bench/estimator/window_speed.py {' '.join(argv if argv is not None else sys.argv[1:])}`"
-                     f"\n\n{table}\n")
+    report("window_speed.py", f"horizontal displacement [m] over each window's new frames ({a.bag}, variant {a.variant})",
+           "\n".join(lines), a.out, argv)
     return 0
-
 
 if __name__ == "__main__":
     raise SystemExit(main())

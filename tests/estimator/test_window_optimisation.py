@@ -244,12 +244,13 @@ def test_a_camera_odometry_calls_static_is_reported_static(model, verdict):
 
 
 def _true_single_support(truth) -> np.ndarray:
-    """(T, 2) bool: frame t's foot is planted (moved < 0.3 m/s since t-1) while the other one swings."""
+    """(T, 2) bool: frame t's foot is planted (moved < c_fc since t-1) while the other one swings."""
+    from gm_estimator.body.contacts import C_FC
     from gm_estimator.estimator.losses import FOOT_JOINTS
 
     feet = truth["joints"][:, list(FOOT_JOINTS)]
-    speed = np.r_[np.zeros((1, 2)), np.linalg.norm(np.diff(feet, axis=0), axis=-1) * 30.0]
-    planted = speed < 0.3
+    speed = np.r_[np.zeros((1, 2)), np.linalg.norm(np.diff(feet, axis=0), axis=-1) * 30.0]  # walk_scene: 30 Hz
+    planted = speed < C_FC
     return planted & ~planted[:, ::-1]
 
 

@@ -229,7 +229,8 @@ class WindowOptimizer:
                 use = cfg.use_odometry and odometry is not None and bool(odometry.rot_valid[t - 1])
                 R_wc[t] = R_wc[t - 1] @ odometry.rotation[t - 1].T if use else R_wc[t - 1]
             pc = init.smooth_over_time(obs.local3d + tau[:, None], init.LANDMARK_SMOOTH_FRAMES)
-            C = init.stance_foot_camera_path(pc, R_wc.double().numpy(), obs.detected, rule=cfg.resolved_stance_rule)
+            R_np = R_wc.double().numpy()
+            C = init.stance_foot_camera_path(pc, R_np, obs.detected, rule=cfg.resolved_stance_rule)
             C = torch.as_tensor(C, dtype=torch.float32)
             if cfg.use_odometry and odometry is not None and T > 1:
                 C = _odometry_directed_path(C, R_wc, odometry)
@@ -238,7 +239,7 @@ class WindowOptimizer:
             elif n_keep:
                 C = C - C[n_keep - 1] + prev.centre[prev_offset + n_keep - 1]
                 C[:n_keep] = prev.centre[prev_offset:prev_offset + n_keep]
-            lm_w = np.einsum("tij,tnj->tni", R_wc.double().numpy(), pc) + C.double().numpy()[:, None]
+            lm_w = np.einsum("tij,tnj->tni", R_np, pc) + C.double().numpy()[:, None]
         new = slice(n_keep, T)
         if T - n_keep > 0:
             conf_new = obs.keypoint_conf[new] * obs.detected[new, None]
@@ -271,7 +272,7 @@ class WindowOptimizer:
             root6=matrix_to_rot6d(local_rot[None, 0, 0]).clone(), root_t=root_trans[None, 0].clone(),
             local6=matrix_to_rot6d(local_rot[None, 0, 1:]).clone(), beta=beta.clone())
         if cfg.observed_contacts and T > 1:
-            st_idx = init.stance_foot_by_hip_motion(pc, R_wc.double().numpy())
+            st_idx = init.stance_foot_by_hip_motion(pc, R_np)
             sc = torch.zeros(T, 2)
             sc[torch.arange(1, T), torch.as_tensor(st_idx)] = 1.0  # the pair (t-1, t) is scored at frame t
             state.stance_contact = sc
