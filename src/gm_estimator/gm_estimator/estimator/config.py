@@ -49,6 +49,7 @@ class EstimatorConfig:
     w_guess: float = 10.0
     w_support: float = 1.0
     w_static_camera: float = 1e4
+    w_camera_level: float = 0.0
     support_lag_frames: int = 15
     support_robust_m: float = 0.03
     guess_iterations: int = 30
@@ -145,8 +146,10 @@ DESCRIPTIONS: dict[str, str] = {
     "w_overlap": "weight of continuity with the previous window on overlapping frames, per m^2",
     "w_guess": "weight of the initial guess (IK fit) the first guess_iterations fit, per m^2",
     "w_support": "weight of the piecewise-flat ground term on the lagged support height (Geman-McClure); 0 = off",
+    "w_camera_level": "weight of the camera's vertical speed over support_lag_frames, per (m/s)^2: a handheld or "
+                      "robot camera keeps its height (fixes the tilt gauge); 0 = off (drones, cranes)",
     "w_static_camera": "weight of the camera staying put over pairs odometry found static, per m^2 (variants with odometry)",
-    "support_lag_frames": "lag of the support-height difference, frames (about one step at 30 Hz)",
+    "support_lag_frames": "lag of the support-height and camera-height differences, frames (about one step at 30 Hz)",
     "support_robust_m": "Geman-McClure scale of the support-height difference, m (steps well above it are free)",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
     "kinematic_contacts": "contacts for the skating term and L_S also from the estimate's slow feet, not only the cVAE head",

@@ -132,6 +132,19 @@ def support_plane_loss(joints: torch.Tensor, lag_frames: int, robust_m: float) -
     return (d2 / (d2 + robust_m ** 2)).mean()
 
 
+def camera_level_loss(centre: torch.Tensor, lag_frames: int, fps: float) -> torch.Tensor:
+    """A handheld or robot camera is carried at a roughly constant height: mean squared vertical speed of
+    the camera over ``lag_frames`` (about one step, so the carrier's bob cancels), (m/s)^2. centre (T, 3) m,
+    world z up. Fixes the tilt gauge that reprojection leaves free (camera and body tilted together):
+    without it the path sinks 0.3-0.6 m over 4.5 s on the dev bags, and the support term then flattens
+    real steps to keep the body's feet level with that sinking camera. 0 if T <= lag_frames."""
+    L = int(lag_frames)
+    if centre.shape[0] <= L or L < 1:
+        return centre.new_zeros(())
+    vz = (centre[L:, 2] - centre[:-L, 2]) * (float(fps) / L)
+    return vz.square().mean()
+
+
 def camera_smoothness_loss(R_wc: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
     """Handheld cameras move smoothly: mean squared second difference of the centres (m/frame^2)^2
     plus that of the orientation matrices (Frobenius, per frame^2)."""

@@ -340,6 +340,9 @@ class WindowOptimizer:
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
              "camera_smooth": cfg.w_camera_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane,
              "support": cfg.w_support}
+        if cfg.w_camera_level > 0 and not cfg.fixed_camera:
+            terms["camera_level"] = L.camera_level_loss(s.centre, cfg.support_lag_frames, cfg.fps)
+            w["camera_level"] = cfg.w_camera_level
         if self.focal_prior is not None and cfg.focal_px <= 0:
             # odometry's self-calibration (singular values of E = K^T F K): a Gaussian on log f
             f0, rel = self.focal_prior
