@@ -227,8 +227,9 @@ def test_fixed_ground_variant_runs_on_its_own_weights(scene):
 def test_a_camera_odometry_calls_static_is_reported_static(model, verdict):
     """Issue 8 (real videos): a static camera must come out static. With odometry's static verdicts
     (CameraDelta.MODEL_STATIC) the estimated centre stays within 2 cm; the same rotations without the
-    verdict (homography pairs: rotation only) let it wander by more than 5 cm, so the bound is the
-    verdict's doing."""
+    verdict (homography pairs: rotation only) let it wander by more than 3 cm, so the bound is the
+    verdict's doing. (0.3 against 4.4 cm when written; the wander was 5.3 cm before the camera-height term
+    held its vertical part to 1.1 cm.)"""
     from dataclasses import replace
     frames, deltas, truth = walk_scene(30, seed=8, static_camera=True)
     if not verdict:
@@ -240,7 +241,7 @@ def test_a_camera_odometry_calls_static_is_reported_static(model, verdict):
     assert bool(odo.static.all()) == verdict
     r = opt.optimise(opt.initialise(obs, odo), cfg.iterations, odo)
     extent = float(np.ptp(r.centre.numpy(), axis=0).max())
-    assert (extent < 0.02) if verdict else (extent > 0.05), extent
+    assert (extent < 0.02) if verdict else (extent > 0.03), extent
 
 
 def _true_single_support(truth) -> np.ndarray:
@@ -286,3 +287,18 @@ def test_observed_contacts_keep_the_planted_foot_still(model):
         step = np.r_[np.zeros((1, 2)), np.linalg.norm(np.diff(feet, axis=0), axis=-1)]
         slides.append(float(step[single].mean()))
     assert slides[1] < 0.8 * slides[0], slides  # 1.64 -> 1.07 cm/frame when written (seed 1: 1.77 -> 1.12)
+
+
+def test_the_camera_height_term_levels_a_sinking_initial_camera_path(model, scene):
+    """A camera path that starts sinking (the tilt gauge: camera and body tilted together fit the images) ends
+    level with ``w_camera_level`` and keeps more of its sink without it. The truth is level (1.5 m)."""
+    sinks = {}
+    for w in (0.0, 100.0):
+        opt, state, odo, truth = _window(model, scene, w_camera_level=w)
+        with torch.no_grad():
+            state.centre[:, 2] -= 0.15 * torch.arange(state.centre.shape[0]) / opt.config.fps  # 0.15 m/s down
+        torch.manual_seed(0)
+        r = opt.optimise(state, 40, odo)
+        z = r.centre[:, 2].numpy()
+        sinks[w] = float(z[0] - z[-1])
+    assert abs(sinks[100.0]) < 0.5 * abs(sinks[0.0]) and abs(sinks[100.0]) < 0.05, sinks  # 0.166 -> 0.037 m when written

@@ -47,9 +47,9 @@ class EstimatorConfig:
     w_focal_prior: float = 0.05
     w_upright: float = 100.0
     w_guess: float = 10.0
-    w_support: float = 1.0
+    w_support: float = 0.3  # 1.0 flattened real steps once the camera no longer sank (camera-level term)
     w_static_camera: float = 1e4
-    w_camera_level: float = 0.0
+    w_camera_level: float = 100.0  # dev d1-d10 (with w_support 0.3): subject 81.1 -> 75.6 mm, camera 49.4 -> 42.8
     support_lag_frames: int = 15
     support_robust_m: float = 0.03
     guess_iterations: int = 30
