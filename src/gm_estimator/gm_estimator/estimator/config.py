@@ -40,7 +40,7 @@ class EstimatorConfig:
     w_pose: float = 40.0  # dev d1-d10 with observed contacts: MPJPE 45.0 -> 41.0 mm (20 -> 40), subject 81.8 -> 81.1
     w_shape: float = 0.01
     w_prior: float = 0.03
-    w_skate: float = 200.0  # with observed_contacts; dev d1-d10 50 / 200: subject 95.3 / 81.8 mm (hip_motion)
+    w_skate: float = 1000.0  # dev d1-d10 with the camera-level term, 200 / 1000: subject 75.6 / 68.2 mm
     w_step_plane: float = 1.0
     w_camera_smooth: float = 500.0
     w_overlap: float = 10.0
@@ -59,7 +59,7 @@ class EstimatorConfig:
     # iterative refinement with odometry (5.5.2)
     schedule: str = "linear"
     bias_k: float = 20.0
-    bias_scale: float = 0.01
+    bias_scale: float = 0.03  # dev d1-d10 (w_skate 1000) 0.01 / 0.03: camera 43.0 / 40.3 mm; held out 49.4-51.8 / 44.3
     s_rt: float = 2.0
     max_refinements: int = 3
     converge_rotation_deg: float = 0.5
