@@ -136,7 +136,7 @@ def camera_level_loss(centre: torch.Tensor, lag_frames: int, fps: float) -> torc
     """A handheld or robot camera is carried at a roughly constant height: mean squared vertical speed of
     the camera over ``lag_frames`` (about one step, so the carrier's bob cancels), (m/s)^2. centre (T, 3) m,
     world z up. Fixes the tilt gauge that reprojection leaves free (camera and body tilted together):
-    without it the path sinks 0.3-0.6 m over 4.5 s on the dev bags, and the support term then flattens
+    without it 7 of 10 dev bags' paths sank 0.28-0.61 m over 4.5 s, and the support term then flattens
     real steps to keep the body's feet level with that sinking camera. 0 if T <= lag_frames."""
     L = int(lag_frames)
     if centre.shape[0] <= L or L < 1:
