@@ -29,8 +29,10 @@ class EstimatorConfig:
     initial_vfov_deg: float = 80.0
     stance_rule: str = "auto"
     # optimisation
-    iterations: int = 90  # dev d1-d10: 60 -> 90 (and 20 -> 30 below) lowered subject error 105 -> 93 mm at ~1.1x the time
-    refine_iterations: int = 30
+    # dev d1-d10: 60/20 -> 90/30 lowered subject error 105 -> 93 mm at ~1.1x the time (fifth session); 90/30 ->
+    # 120/40 lowered it 68.9 -> 63.7 mm and MPJPE 39.2 -> 35.9 mm at 1.33x the Adam steps (ninth session)
+    iterations: int = 120
+    refine_iterations: int = 40
     cold_start_factor: float = 2.0
     lr: float = 0.02
     camera_lr: float = 0.01
