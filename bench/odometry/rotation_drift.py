@@ -31,38 +31,33 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from gm_detect.bag import BagReader  # noqa: E402
-from gm_estimator.geometry import quat_to_matrix  # noqa: E402
+from gm_estimator.geometry import pose_to_matrix  # noqa: E402
+from gm_eval.offline import IMAGE_TOPIC  # noqa: E402
+from gm_eval.score import CAMERA_INFO_TOPIC, GT_CAMERA_TOPIC  # noqa: E402
 from gm_odometry.image_decode import decode_compressed  # noqa: E402
 from gm_odometry.model_selection import MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY, MODEL_NAMES  # noqa: E402
 from gm_odometry.odometry import VisualOdometry  # noqa: E402
 
-IMAGE_TOPIC = "/camera/image/compressed"
-POSE_TOPIC = "/gt/camera_pose"
-INFO_TOPIC = "/camera/camera_info"
 MODELS = (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY)
 MIN_PAIRS_FOR_CORRELATION = 5
 
 
 def ground_truth_poses(bag: str) -> tuple[np.ndarray, np.ndarray]:
     """(T, 3, 3) R_wc and (T, 3) camera centres [m] of /gt/camera_pose, in message order (one per frame)."""
-    R, c = [], []
     with BagReader(bag) as r:
-        r.require([POSE_TOPIC])
-        for _, _, m in r.messages([POSE_TOPIC]):
-            q, p = m.pose.orientation, m.pose.position
-            R.append(quat_to_matrix([q.x, q.y, q.z, q.w]))
-            c.append([p.x, p.y, p.z])
-    return np.array(R), np.array(c)
+        r.require([GT_CAMERA_TOPIC])
+        T = np.array([pose_to_matrix(m.pose) for _, _, m in r.messages([GT_CAMERA_TOPIC])])
+    return T[:, :3, :3], T[:, :3, 3]
 
 
 def true_focal_px(bag: str) -> float:
     """fy of the bag's first CameraInfo: the odometry runs at the true focal, so the errors below are the
     models' own and not a focal error's."""
     with BagReader(bag) as r:
-        r.require([INFO_TOPIC])
-        for _, _, m in r.messages([INFO_TOPIC]):
+        r.require([CAMERA_INFO_TOPIC])
+        for _, _, m in r.messages([CAMERA_INFO_TOPIC]):
             return float(m.k[4])
-    raise ValueError(f"{bag}: no {INFO_TOPIC} message")
+    raise ValueError(f"{bag}: no {CAMERA_INFO_TOPIC} message")
 
 
 def rotation_vector_deg(R: np.ndarray) -> np.ndarray:
@@ -88,14 +83,16 @@ def bag_rotation_errors(bag: str) -> dict:
     for d in pairs:
         a, b = d.frame_index_a, d.frame_index_b
         R_true = R_wc[b].T @ R_wc[a]  # R_ba: p_b = R_ba p_a
-        R_odo = np.asarray(d.R) if d.valid and d.model in MODELS else np.eye(3)
+        rotates = d.valid and d.model in MODELS
+        R_odo = np.asarray(d.R) if rotates else np.eye(3)
         chained = R_odo @ chained
-        if d.valid and d.model in MODELS:
+        if rotates:
             err = rotation_vector_deg(R_odo @ R_true.T)
             step_cam = R_wc[a].T @ (centres[b] - centres[a])  # camera a's axes: x right, y down, z forward
             rows.append((d.model, err, step_cam))
-    last = len(pairs)
-    drift = float(np.linalg.norm(rotation_vector_deg(chained @ (R_wc[last].T @ R_wc[0]).T))) if last else float("nan")
+    # the chain runs from frame 0 to the last pair's second frame (a frame without a delta adds no rotation)
+    last = pairs[-1].frame_index_b if pairs else 0
+    drift = float(np.linalg.norm(rotation_vector_deg(chained @ (R_wc[last].T @ R_wc[0]).T))) if pairs else float("nan")
     out = {"bag": bag, "pairs": len(pairs), "frames": last + 1, "chained_error_deg": drift, "models": {}}
     for model in MODELS:
         sel = [(e, s) for m, e, s in rows if m == model]
