@@ -16,6 +16,7 @@ VARIANTS: dict[str, dict] = {
 }
 SCHEDULES = ("zero", "constant", "linear")
 STANCE_RULE_CHOICES = ("auto", "lower_foot", "hip_motion")
+STEP_PLANE_LABEL_CHOICES = ("cvae", "geometry", "both")
 
 
 @dataclass
@@ -44,6 +45,7 @@ class EstimatorConfig:
     w_prior: float = 0.03
     w_skate: float = 1000.0  # dev d1-d10 with the camera-level term, 200 / 1000: subject 75.6 / 68.2 mm
     w_step_plane: float = 1.0
+    step_plane_labels: str = "cvae"
     w_camera_smooth: float = 500.0
     w_overlap: float = 10.0
     w_focal_prior: float = 0.05
@@ -94,6 +96,8 @@ class EstimatorConfig:
             raise ValueError(f"focal_px must be >= 0 (0 = estimate), got {self.focal_px}")
         if not 1.0 <= self.initial_vfov_deg <= 170.0:
             raise ValueError(f"initial_vfov_deg {self.initial_vfov_deg} outside [1, 170]")
+        if self.step_plane_labels not in STEP_PLANE_LABEL_CHOICES:
+            raise ValueError(f"step_plane_labels {self.step_plane_labels!r}: one of {', '.join(STEP_PLANE_LABEL_CHOICES)}")
         if self.stance_rule not in STANCE_RULE_CHOICES:
             raise ValueError(f"stance_rule {self.stance_rule!r}: one of {', '.join(STANCE_RULE_CHOICES)}")
 
@@ -173,6 +177,8 @@ DESCRIPTIONS: dict[str, str] = {
     "variant": "ablation variant (thesis table 5.1): " + ", ".join(VARIANTS),
     "fixed_ground": "HuMoR ground (no z-traversal); needs cVAE weights trained with --fixed-ground",
     "use_step_planes": "add L_S (step plane estimation, 5.4.2)",
+    "step_plane_labels": "which consecutive contacts L_S holds on one plane: cvae (the step-plane head S, 5.4.2), "
+                         "geometry (the estimate's own contact heights within the label tolerance), or both",
     "use_odometry": "fuse biased SIFT/RANSAC odometry (5.5)",
 }
 assert set(DESCRIPTIONS) == {f.name for f in fields(EstimatorConfig)}

@@ -10,7 +10,7 @@ from typing import Optional
 import numpy as np
 import torch
 
-from ..body.contacts import C_FC, same_plane_streaks, step_plane_loss
+from ..body.contacts import C_FC, same_plane_streaks, step_plane_labels, step_plane_loss
 from ..body.topology import BLAZEPOSE_INDEX, FOOT_JOINTS, JOINT_INDEX
 from .camera import MIN_DEPTH_M, project, relative_motion, to_camera
 
@@ -90,15 +90,28 @@ def contact_skate_loss(joints: torch.Tensor, contact_prob: torch.Tensor) -> torc
     return (contact_prob[1:].detach() * d2).mean()
 
 
-def step_plane_term(joints: torch.Tensor, contact_prob: torch.Tensor, step_plane_prob: torch.Tensor) -> torch.Tensor:
-    """L_S (eq. 5.13) with the streaks from contact weights (``contact_weights``) and the cVAE's
-    step-plane predictions S (constants in each evaluation, as labels). Mean |height deviation| per
-    contact, m."""
+def step_plane_term(joints: torch.Tensor, contact_prob: torch.Tensor, step_plane_prob: torch.Tensor,
+                    labels: str = "cvae") -> torch.Tensor:
+    """L_S (eq. 5.13) with the streaks from contact weights (``contact_weights``) and step-plane labels S
+    (constants in each evaluation). Mean |height deviation| per contact, m.
+
+    labels: "cvae" takes the cVAE's step-plane head (5.4.2); "geometry" labels consecutive contacts as one
+    plane when the estimate's own contact heights are within the label tolerance (``step_plane_labels``,
+    the rule that made the training labels); "both" needs the two to agree. The head's label is close to
+    unpredictable (model card), and where it is wrong across a real step, L_S pulls the two feet to one
+    height."""
     c = contact_prob.detach().numpy() > 0.5
     onset = np.zeros_like(c)
     onset[0] = c[0]
     onset[1:] = c[1:] & ~c[:-1]
-    S = step_plane_prob.detach().numpy() > 0.5
+    if labels == "geometry":
+        S = step_plane_labels(joints.detach(), onset)
+    elif labels in ("cvae", "both"):
+        S = step_plane_prob.detach().numpy() > 0.5
+        if labels == "both":
+            S = S & step_plane_labels(joints.detach(), onset)
+    else:
+        raise ValueError(f"step-plane labels {labels!r}: cvae, geometry or both")
     streaks = same_plane_streaks(onset, S)
     return step_plane_loss(joints, streaks, reduction="mean")
 

@@ -334,7 +334,7 @@ class WindowOptimizer:
         terms["overlap"] = L.overlap_loss(j, s.centre, s.prev_joints, s.prev_centre)
         terms["upright"] = L.upright_loss(j)
         if cfg.use_step_planes:
-            terms["step_plane"] = L.step_plane_term(j, contact, r.step_plane_prob[0])
+            terms["step_plane"] = L.step_plane_term(j, contact, r.step_plane_prob[0], cfg.step_plane_labels)
         if cfg.w_support > 0:
             terms["support"] = L.support_plane_loss(j, cfg.support_lag_frames, cfg.support_robust_m)
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
