@@ -1,7 +1,7 @@
 """The development bags on which the estimator's defaults are chosen, and one command to score a setting on them.
 
-    python bench/estimator/dev_set.py --out DIR --tag TAG [--variant complete] [--set PARAM=VALUE ...]
-        [--jobs 2] [--bags d1,d2,...]
+    python bench/estimator/dev_set.py --out DIR --tag TAG [--split dev|heldout] [--variant complete]
+        [--set PARAM=VALUE ...] [--jobs 2] [--bags d1,d2,...]
 
 Ten PFST-style bags (``DEV_BAGS``: every path type, flat / single-step / double-step terrain, the four
 PFST field-of-views, 4.5 s, seeds 11-20) are built once into DIR/bags with gm-synth, and
@@ -10,8 +10,10 @@ runs the variant with the given overrides on each bag (``--jobs`` at a time; the
 deterministic, so a setting needs one run), and the script prints a per-bag table with the means and
 writes DIR/TAG.json and DIR/TAG.md. Runs are cached by tag, so a repeated command only re-prints.
 
-The held-out bags of ``bench_variants.py`` (seeds 100-101) are disjoint from these: choose a setting
-here, then confirm it there. Before the tenth session the dev bags lived only in /tmp and were lost;
+``--split heldout`` builds the same ten kinds of bag from seeds 111-120 (``HELDOUT_BAGS``, h1-h10),
+which no default was chosen on: choose a setting on dev, then confirm it there. The four held-out bags
+of ``bench_variants.py`` (seeds 100-101, lateral90 and follow-fast at 90 deg only) are disjoint from
+both. Before the tenth session the dev bags lived only in /tmp and were lost;
 these are their successors (same seeds, terrains and paths where they were recorded), so dev numbers
 from before the tenth session are not comparable with these.
 """
@@ -43,15 +45,19 @@ DEV_BAGS = {
     "d9": ("flat", "lateral90", 103.0, 19),
     "d10": ("single-step", "lateral90", 71.0, 20),
 }
+HELDOUT_SEED_OFFSET = 100
+HELDOUT_BAGS = {f"h{n[1:]}": (terrain, path, vfov, seed + HELDOUT_SEED_OFFSET)
+                for n, (terrain, path, vfov, seed) in DEV_BAGS.items()}
+SPLITS = {"dev": DEV_BAGS, "heldout": HELDOUT_BAGS}
 
 
-def build(out: Path, names: list[str], jobs: int = 2) -> dict[str, Path]:
-    """gm-synth + the odometry run of each named dev bag (cached), ``jobs`` at a time."""
+def build(out: Path, names: list[str], jobs: int = 2, split: dict = DEV_BAGS) -> dict[str, Path]:
+    """gm-synth + the odometry run of each named bag of ``split`` (cached), ``jobs`` at a time."""
     for d in ("bags", "runs", "logs"):
         (out / d).mkdir(parents=True, exist_ok=True)
 
     def one(n: str) -> Path:
-        terrain, path, vfov, seed = DEV_BAGS[n]
+        terrain, path, vfov, seed = split[n]
         return make_bag(out, terrain, path, vfov, seed, DEV_DURATION_S)
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
@@ -64,12 +70,13 @@ def _cells(scores: dict | None) -> list[str]:
     return ["-" if scores.get(m) is None else f"{scores[m]:.1f}" for m in METRICS]
 
 
-def report(tag: str, variant: str, sets: list[str], results: dict[str, dict]) -> str:
-    lines = [f"# Dev bags, variant {variant}, tag {tag}, overrides {sets or 'none'}", "",
+def report(tag: str, variant: str, sets: list[str], results: dict[str, dict], split: str = "dev") -> str:
+    bags = SPLITS[split]
+    lines = [f"# {split} bags, variant {variant}, tag {tag}, overrides {sets or 'none'}", "",
              "| bag | terrain | path | vFoV | " + " | ".join(SHORT) + " | optimiser s |",
              "|---" * (len(SHORT) + 5) + "|"]
     for n, r in results.items():
-        terrain, path, vfov, _ = DEV_BAGS[n]
+        terrain, path, vfov, _ = bags[n]
         opt = r.get("optimiser_s")
         lines.append(f"| {n} | {terrain} | {path} | {vfov:g} | " + " | ".join(_cells(r.get("scores")))
                      + f" | {'-' if opt is None else f'{opt:.0f}'} |")
@@ -91,19 +98,21 @@ def main(argv=None) -> int:
     ap.add_argument("--variant", default="complete")
     ap.add_argument("--set", action="append", default=[], help="estimator override PARAM=VALUE")
     ap.add_argument("--weights", default=None, help="cVAE weights (default: the shipped ones)")
-    ap.add_argument("--bags", default=",".join(DEV_BAGS), help="subset, e.g. d1,d4")
+    ap.add_argument("--split", choices=sorted(SPLITS), default="dev", help="dev (d1-d10) or heldout (h1-h10)")
+    ap.add_argument("--bags", default="", help="subset, e.g. d1,d4 (default: all of the split)")
     ap.add_argument("--jobs", type=int, default=2, help="gm-estimate processes at a time")
     a = ap.parse_args(argv)
     if a.set and not a.tag:
         ap.error("--set needs a --tag, so that runs of different settings are not mixed in the cache")
-    names = [n for n in a.bags.split(",") if n]
-    unknown = [n for n in names if n not in DEV_BAGS]
+    split = SPLITS[a.split]
+    names = [n for n in a.bags.split(",") if n] or list(split)
+    unknown = [n for n in names if n not in split]
     if unknown:
-        ap.error(f"unknown dev bags {unknown}; known: {', '.join(DEV_BAGS)}")
+        ap.error(f"unknown {a.split} bags {unknown}; known: {', '.join(split)}")
     out = Path(a.out)
     t0 = time.time()
-    bags = build(out, names, a.jobs)
-    print(f"dev bags ready in {out / 'bags'} ({time.time() - t0:.0f} s)", flush=True)
+    bags = build(out, names, a.jobs, split)
+    print(f"{a.split} bags ready in {out / 'bags'} ({time.time() - t0:.0f} s)", flush=True)
     tag = f".{a.tag}" if a.tag else ""
 
     def one(n: str) -> dict:
@@ -113,9 +122,9 @@ def main(argv=None) -> int:
 
     with ThreadPoolExecutor(max_workers=max(1, a.jobs)) as pool:
         results = dict(zip(names, pool.map(one, names)))
-    text = report(a.tag or "default", a.variant, a.set, results)
+    text = report(a.tag or "default", a.variant, a.set, results, a.split)
     print(text)
-    stem = f"{a.variant}{tag}"
+    stem = f"{a.split}.{a.variant}{tag}"
     (out / f"{stem}.md").write_text(text + f"\n\ntotal {time.time() - t0:.0f} s\n")
     (out / f"{stem}.json").write_text(json.dumps({"args": vars(a), "results": results}, indent=2))
     return 0

@@ -202,3 +202,23 @@ def test_a_delta_spanning_skipped_frames_fills_the_pairs_inside_it():
     assert torch.allclose(odo.rotation[0], third, atol=1e-5) and torch.allclose(chained, third @ third, atol=1e-5)
     assert torch.allclose(odo.translation[0], torch.tensor([1.0, 0.0, 0.0]))
     assert torch.allclose(odo.translation[1], torch.tensor([0.0, 1.0, 0.0]))  # (4,5) had its own delta
+
+
+def test_homography_pairs_mark_a_window_rotation_only():
+    """A window whose pairs odometry explained by homographies (no parallax) counts as rotation-only; the
+    share is over the valid pairs, so a missing delta neither adds nor dilutes."""
+    H, F = 2, 1
+    deltas = [OdometryDelta(k, k + 1, np.eye(3), np.zeros(3), True, False, H) for k in range(3)]
+    deltas.append(OdometryDelta(3, 4, np.eye(3), np.array([1.0, 0.0, 0.0]), True, True, F))
+    odo = WindowOdometry.from_deltas(list(range(6)), deltas)  # pair (4, 5) has no delta
+    assert odo.rotation_only.tolist() == [True, True, True, False, False]
+    assert odo.rotation_only_fraction() == pytest.approx(0.75)
+
+
+def test_camera_speed_loss_is_the_mean_squared_centre_step():
+    from gm_estimator.estimator.losses import camera_speed_loss
+    still = torch.zeros(5, 3)
+    moving = torch.stack([torch.tensor([0.02 * k, 0.0, 0.0]) for k in range(5)])
+    assert camera_speed_loss(still).item() == 0.0
+    assert camera_speed_loss(moving).item() == pytest.approx(0.02 ** 2)
+    assert camera_speed_loss(torch.zeros(1, 3)).item() == 0.0

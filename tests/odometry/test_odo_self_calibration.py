@@ -9,8 +9,8 @@ from .odo_helpers import F_PX, SIZE, K_mat, project
 from gm_odometry import synthetic as S
 from gm_odometry.eight_point import eight_point
 from gm_odometry.odometry import OdometryParams, VisualOdometry, estimate_focal_from_images
-from gm_odometry.self_calibration import (SelfCalibParams, design_conditioning, estimate_focal, focal_range_px,
-                                          singular_value_gap)
+from gm_odometry.self_calibration import (SelfCalibParams, design_conditioning, estimate_focal,
+                                          estimate_focal_rotating, focal_range_px, rotation_gap, singular_value_gap)
 from gm_odometry.synthetic import rot
 
 
@@ -158,3 +158,53 @@ def test_offline_estimate_from_rendered_images():
     est = estimate_focal_from_images(imgs, spans=(6,), stride=2)
     assert 6 <= est.pairs_used <= 13 and est.groups_used >= 4    # b = 6, 8, .., 30 (the fundamental ones), blocks of 6
     assert est.well_posed and abs(est.focal_px / f - 1.0) < 0.05
+
+
+# ---------------------------------------------------------------- rotating camera (homographies)
+
+def _rotation_homographies(seed, n_pairs, rot_deg, noise, f=F_PX):
+    """DLT homographies of a camera that only rotates (pan / tilt about random axes), noisy correspondences."""
+    from gm_odometry.homography import homography_dlt
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n_pairs):
+        R, _ = _random_motion(rng, rot_deg)
+        out.append(homography_dlt(*_pair(rng, R, np.zeros(3), noise, f=f)))
+    return np.stack(out)
+
+
+def test_rotation_gap_is_zero_exactly_at_the_true_focal():
+    """H = K R K^-1: K(f)^-1 H K(f) is a scaled rotation only at the true f (rotating-camera calibration)."""
+    K = K_mat(F_PX)
+    H = K @ rot("y", 6.0) @ rot("x", 3.0) @ np.linalg.inv(K)
+    c = rotation_gap(H, np.array([0.8 * F_PX, F_PX, 1.25 * F_PX]), SIZE)
+    assert c[1] < 1e-8 and c[0] > 1e-3 and c[2] > 1e-3
+
+
+def test_rotating_camera_focal_from_noisy_homographies_within_a_few_percent():
+    est = estimate_focal_rotating(_rotation_homographies(3, 12, 6.0, 0.5), SIZE)
+    assert est.well_posed and abs(est.focal_px / F_PX - 1.0) < 0.03, est
+
+
+def test_rotation_about_the_optical_axis_alone_gives_no_rotating_camera_focal():
+    K = K_mat(F_PX)
+    Hs = np.stack([K @ rot("z", d) @ np.linalg.inv(K) for d in (3.0, 5.0, 7.0, 9.0, 11.0)])
+    assert not estimate_focal_rotating(Hs, SIZE).well_posed
+
+
+def test_a_panning_camera_gets_its_focal_from_homographies_when_no_F_is_found():
+    """Rendered images of a camera that turns in place (the PFST radial operator): every pair is a
+    homography, so the fundamental self-calibration has nothing, and the tracker adopts the rotating one."""
+    from gm_odometry.focal_tracker import FocalTracker
+    f = 560.0
+    imgs, _ = S.rotation_sequence(41, f)
+    vo = VisualOdometry(OdometryParams())
+    tracker = FocalTracker(vo, span=8, stride=2, update_every=40)  # one update, at frame 39: 5 time blocks
+    est = None
+    for k, im in enumerate(imgs):
+        vo.process(k, k, im)
+        est = tracker.after_frame(k) or est
+    assert not vo.focal_estimate(min_span=8, max_span=8).well_posed
+    assert len(vo.homography_pairs(min_span=8, max_span=8)) >= 4
+    assert est is not None and est.well_posed and abs(est.focal_px / f - 1.0) < 0.03, est
+    assert vo.focal_px == pytest.approx(est.focal_px)

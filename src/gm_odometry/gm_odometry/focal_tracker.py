@@ -3,8 +3,10 @@
 Consecutive frames at 30 fps have too little baseline for F to fix the focal (bench_focal.py: the gap
 cost is flat), so every ``stride``-th frame i is also matched with frame i - ``span`` (cached features,
 ``VisualOdometry.match_pair``), and every ``update_every`` frames the focal is re-estimated from those
-pairs (``VisualOdometry.focal_estimate``). A well-posed estimate is adopted by the odometry for E and
-R-from-H, and handed to the estimator as a prior.
+pairs (``VisualOdometry.focal_estimate``). Where the fundamental pairs do not fix it (a camera that turns
+but hardly moves has homography pairs only), the span pairs' homographies are tried
+(``VisualOdometry.focal_estimate_rotating``, rotating-camera calibration). A well-posed estimate is adopted
+by the odometry for E and R-from-H, and handed to the estimator as a prior.
 """
 from __future__ import annotations
 
@@ -56,6 +58,10 @@ class FocalTracker:
             return None
         self._since = 0
         est = self.vo.focal_estimate(min_span=self.span, max_span=self.span)
+        if not est.well_posed:
+            rotating = self.vo.focal_estimate_rotating(min_span=self.span, max_span=self.span)
+            if rotating.well_posed:
+                est = rotating
         self.latest = est
         if est.well_posed:
             self.vo.set_focal(est.focal_px)

@@ -28,6 +28,7 @@ from gm_estimator.geometry import focal_from_vfov  # noqa: F401 (re-exported for
 
 from .self_calibration import FocalEstimate, SelfCalibParams, design_conditioning
 from .self_calibration import estimate_focal as _focal_from_fundamentals
+from .self_calibration import estimate_focal_rotating as _focal_from_homographies
 
 #: Default initial vertical field of view when the focal is unknown (DESIGN/brief: 70 deg).
 DEFAULT_VFOV_DEG = 70.0
@@ -93,7 +94,8 @@ class Delta:
 class OdometryParams:
     """features / ransac / selection: sub-parameters. vfov_deg: initial focal guess as vertical FoV, used until
     set_focal() (or focal_px here) is given. cache_frames: features kept (LRU); cache_pairs: match records;
-    cache_fundamentals: F of fundamental pairs kept for focal_estimate() (LRU, independent of release())."""
+    cache_fundamentals: F of fundamental pairs kept for focal_estimate(), and as many H of homography pairs for
+    focal_estimate_rotating() (LRU, independent of release())."""
 
     features: FeatureParams = field(default_factory=FeatureParams)
     ransac: RansacParams = field(default_factory=RansacParams)
@@ -132,6 +134,9 @@ class VisualOdometry:
         #: (a, b) -> (F (3, 3), inliers, design conditioning, image size) of every pair classified fundamental
         #: (self-calibration input).
         self._fundamentals = LRUCache(self.params.cache_fundamentals)
+        #: (a, b) -> (H (3, 3), inliers, nan, image size) of every pair classified homography (rotating-camera
+        #: self-calibration input).
+        self._homographies = LRUCache(self.params.cache_fundamentals)
         #: last per-frame timings in seconds: detect, match, ransac (model selection incl. both RANSACs).
         self.last_timing: Dict[str, float] = {}
 
@@ -192,7 +197,7 @@ class VisualOdometry:
         self.last_timing.update(match=t1 - t0, ransac=t2 - t1)
         rec = _PairRecord(m, cls, stamp_a, stamp_b)
         self._pairs.put((a, b), rec)
-        self._keep_fundamental(a, b, cls, m)
+        self._keep_for_focal(a, b, cls, m)
         return self._delta(a, b, rec, cls.result, self._focal), rec
 
     def _delta(self, a: int, b: int, rec: _PairRecord, res: Optional[RansacResult], focal: float,
@@ -261,16 +266,22 @@ class VisualOdometry:
         return out
 
     # ------------------------------------------------------------------------------- focal self-calibration
-    def _keep_fundamental(self, a: int, b: int, cls: PairClassification, m: Matches) -> None:
-        if cls.model == MODEL_FUNDAMENTAL and cls.result is not None:
+    def _keep_for_focal(self, a: int, b: int, cls: PairClassification, m: Matches) -> None:
+        if cls.result is None:
+            return
+        if cls.model == MODEL_FUNDAMENTAL:
             inl = cls.result.inliers
             cond = design_conditioning(m.pts_a[inl], m.pts_b[inl]) if inl.sum() >= 9 else float("nan")
             self._fundamentals.put((int(a), int(b)), (np.array(cls.result.M, dtype=float), cls.result.n_inliers,
                                                       cond, self._image_size))
+        elif cls.model == MODEL_HOMOGRAPHY:
+            self._homographies.put((int(a), int(b)), (np.array(cls.result.M, dtype=float), cls.result.n_inliers,
+                                                      float("nan"), self._image_size))
 
     def match_pair(self, a: int, b: int) -> Optional[PairClassification]:
         """Match and classify any pair (a, b) of frames whose features are still cached (e.g. b - a = 8 for a
-        wider baseline than consecutive frames) and keep its F for focal_estimate() when it is fundamental.
+        wider baseline than consecutive frames) and keep its F for focal_estimate() when it is fundamental, its H
+        for focal_estimate_rotating() when it is a homography.
 
         Does not touch the per-pair match cache, the summary() counts or last_timing, so the odometry's
         outputs are unchanged. Returns the classification (unbiased RANSAC result in .result), or None when a
@@ -284,19 +295,26 @@ class VisualOdometry:
         m = self._extractor.match(fa[0], fb[0])
         cls = classify_pair(m.pts_a, m.pts_b, self._C(), self.params.ransac, self.params.selection,
                             _pair_seed(a, b))
-        self._keep_fundamental(a, b, cls, m)
+        self._keep_for_focal(a, b, cls, m)
         return cls
 
     def fundamental_pairs(self, min_span: int = 1, max_span: Optional[int] = None) -> List[tuple]:
         """Kept fundamental pairs of the current image size as (a, b, F (3, 3) px, inliers, conditioning), oldest
         first, with b - a within [min_span, max_span]. conditioning: design_conditioning() of the inliers."""
+        return self._kept_pairs(self._fundamentals, min_span, max_span)
+
+    def homography_pairs(self, min_span: int = 1, max_span: Optional[int] = None) -> List[tuple]:
+        """Kept homography pairs, as fundamental_pairs() (conditioning nan)."""
+        return self._kept_pairs(self._homographies, min_span, max_span)
+
+    def _kept_pairs(self, cache: LRUCache, min_span: int, max_span: Optional[int]) -> List[tuple]:
         out = []
-        for (a, b) in self._fundamentals.keys():
+        for (a, b) in cache.keys():
             span = abs(b - a)
             if span >= min_span and (max_span is None or span <= max_span):
-                F, n_inl, cond, size = self._fundamentals.get((a, b))   # gets in key order keep the LRU order
+                M, n_inl, cond, size = cache.get((a, b))   # gets in key order keep the LRU order
                 if size == self._image_size:
-                    out.append((a, b, F, n_inl, cond))
+                    out.append((a, b, M, n_inl, cond))
         return out
 
     def focal_estimate(self, params: Optional[SelfCalibParams] = None, min_span: int = 1,
@@ -318,6 +336,21 @@ class VisualOdometry:
         groups = np.array([p[1] // block for p in pairs])
         cond = np.array([p[4] for p in pairs], dtype=float)
         return _focal_from_fundamentals(Fs, self._image_size, w, params, groups=groups, conditioning=cond)
+
+    def focal_estimate_rotating(self, params: Optional[SelfCalibParams] = None, min_span: int = 1,
+                                max_span: Optional[int] = None) -> FocalEstimate:
+        """Focal self-calibration of a camera that turns but hardly moves (self_calibration.
+        estimate_focal_rotating) from the kept homography pairs, weighted and grouped as focal_estimate().
+        focal_px is nan before any homography pair. Does not call set_focal()."""
+        pairs = self.homography_pairs(min_span, max_span)
+        if self._image_size is None or not pairs:
+            return FocalEstimate(float("nan"), float("nan"), float("inf"), 0.0, False, 0,
+                                 reason="no homography pairs yet")
+        Hs = np.stack([p[2] for p in pairs])
+        w = np.array([p[3] for p in pairs], dtype=float)
+        block = max(abs(p[1] - p[0]) for p in pairs)
+        groups = np.array([p[1] // block for p in pairs])
+        return _focal_from_homographies(Hs, self._image_size, w, params, groups=groups)
 
     # ---------------------------------------------------------------------------------------- housekeeping
     def release(self, frame_indices: Sequence[int]) -> None:

@@ -1,4 +1,5 @@
-"""Focal-length self-calibration from fundamental matrices (pure numpy, no ROS).
+"""Focal-length self-calibration from fundamental matrices, or from the homographies of a rotating camera
+(pure numpy, no ROS).
 
 Model
 -----
@@ -65,6 +66,15 @@ Failure cases (when the gap carries no or little information on f)
   GRIC model selection removes the clear cases (H chosen) before that.
 * Wrong principal point, non-square pixels or lens distortion bias the estimate (the model assumes none).
 * Outlier F (moving person dominant, wrong RANSAC): limited but not removed by the Cauchy rho.
+
+A camera that turns but hardly moves (an operator standing and panning after the subject: the PFST radial
+path) gives homography pairs only, and no F at all. For those, estimate_focal_rotating() runs the same
+search and uncertainty on the rotation gap of M(f) = K(f)^-1 H K(f): for H = K R K^-1, M is a scaled
+rotation (three equal singular values) exactly at the true f (Hartley, "Self-calibration from multiple
+views with a rotating camera", ECCV 1994), so c(f) = (s1 - s3) / s1 vanishes there. Rotation about the
+optical axis alone carries no information (it commutes with K). A little translation in front of a near
+plane biases it, as it biases F above; on the dev radial bags (bench/estimator/dev_set.py d2, d6, 103 deg)
+the estimate was within 0.3-1 deg of the truth after 2-3 s.
 """
 from __future__ import annotations
 
@@ -194,6 +204,21 @@ def singular_value_gap(F: np.ndarray, focals: np.ndarray, image_size: Tuple[int,
     return c[0] if single else c
 
 
+def rotation_gap(H: np.ndarray, focals: np.ndarray, image_size: Tuple[int, int]) -> np.ndarray:
+    """Normalised spread c = (s1 - s3) / s1 of the singular values of M = K(f)^-1 H K(f).
+
+    H: (N, 3, 3) or (3, 3) homographies x_b ~ H x_a (pixels, any scale); focals: (G,) px. Returns (N, G) (or
+    (G,) for a single H) in [0, 1]; 0 where M is a scaled rotation, i.e. H = K(f) R K(f)^-1."""
+    Ha = np.asarray(H, dtype=float)
+    single = Ha.ndim == 2
+    Ha = Ha[None] if single else Ha
+    K = intrinsics_batch(focals, image_size)                      # (G, 3, 3)
+    M = np.linalg.inv(K)[None] @ Ha[:, None] @ K[None]            # (N, G, 3, 3)
+    s = np.linalg.svd(M, compute_uv=False)                        # (N, G, 3), descending
+    c = (s[..., 0] - s[..., 2]) / np.maximum(s[..., 0], 1e-300)
+    return c[0] if single else c
+
+
 def _rho(c: np.ndarray, tau: float) -> np.ndarray:
     return tau * tau * np.log1p((c / tau) ** 2)
 
@@ -205,6 +230,15 @@ def _usable(F: np.ndarray) -> np.ndarray:
     if ok.any():
         s[ok] = np.linalg.svd(F[ok], compute_uv=False)
     return ok & (s[:, 1] > 1e-9 * np.maximum(s[:, 0], 1e-300))
+
+
+def _usable_homography(H: np.ndarray) -> np.ndarray:
+    """(N,) bool: finite, invertible homographies (all three singular values non-negligible)."""
+    ok = np.isfinite(H).all(axis=(1, 2))
+    s = np.zeros((len(H), 3))
+    if ok.any():
+        s[ok] = np.linalg.svd(H[ok], compute_uv=False)
+    return ok & (s[:, 2] > 1e-9 * np.maximum(s[:, 0], 1e-300))
 
 
 def _parabolic_min(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -269,7 +303,8 @@ def estimate_focal(fundamentals: Sequence[np.ndarray], image_size: Tuple[int, in
                    weights: Optional[Sequence[float]] = None,
                    params: Optional[SelfCalibParams] = None,
                    groups: Optional[Sequence[int]] = None,
-                   conditioning: Optional[Sequence[float]] = None) -> FocalEstimate:
+                   conditioning: Optional[Sequence[float]] = None, *,
+                   gap=singular_value_gap, usable=_usable, what: str = "fundamental matrices") -> FocalEstimate:
     """Focal (px) minimising the robust singular-value gap of E = K^T F K over all pairs (see module doc).
 
     fundamentals: (N, 3, 3) fundamental matrices in full-resolution pixels, x_b^T F x_a = 0 (any scale).
@@ -278,24 +313,25 @@ def estimate_focal(fundamentals: Sequence[np.ndarray], image_size: Tuple[int, in
     frames), resampled together by the bootstrap (see module doc). conditioning: optional (N,)
     design_conditioning() of each pair's inliers; pairs below params.min_conditioning are dropped (nan: kept).
     Non-finite / rank < 2 F and zero weights are ignored. Never raises on data; raises ValueError on
-    inconsistent shapes or an invalid range.
+    inconsistent shapes or an invalid range. gap / usable / what: the per-pair gap function, the filter of
+    usable matrices and their name in messages (estimate_focal_rotating passes the homography ones).
     """
     p = params or SelfCalibParams()
     F = np.asarray(fundamentals, dtype=float).reshape(-1, 3, 3) if len(fundamentals) else np.zeros((0, 3, 3))
     w = np.ones(len(F)) if weights is None else np.asarray(weights, dtype=float).reshape(-1)
     if len(w) != len(F):
-        raise ValueError(f"weights has {len(w)} entries for {len(F)} fundamental matrices")
+        raise ValueError(f"weights has {len(w)} entries for {len(F)} {what}")
     g = np.arange(len(F)) if groups is None else np.asarray(groups).reshape(-1)
     if len(g) != len(F):
-        raise ValueError(f"groups has {len(g)} entries for {len(F)} fundamental matrices")
+        raise ValueError(f"groups has {len(g)} entries for {len(F)} {what}")
     cond = np.full(len(F), np.inf) if conditioning is None else np.asarray(conditioning, dtype=float).reshape(-1)
     if len(cond) != len(F):
-        raise ValueError(f"conditioning has {len(cond)} entries for {len(F)} fundamental matrices")
+        raise ValueError(f"conditioning has {len(cond)} entries for {len(F)} {what}")
     width, height = int(image_size[0]), int(image_size[1])
     f_lo, f_hi = focal_range_px(height, p.vfov_range_deg)
     G = max(int(p.grid_points), 5)
     logf = np.linspace(math.log(f_lo), math.log(f_hi), G)
-    keep = _usable(F) & np.isfinite(w) & (w > 0)
+    keep = usable(F) & np.isfinite(w) & (w > 0)
     well_conditioned = ~(cond < p.min_conditioning)                     # nan counts as unknown: kept
     rejected = int((keep & ~well_conditioned).sum())
     keep &= well_conditioned
@@ -304,7 +340,7 @@ def estimate_focal(fundamentals: Sequence[np.ndarray], image_size: Tuple[int, in
     n_groups = int(g.max()) + 1 if len(g) else 0
     n = len(F)
     if n == 0:
-        est = _empty("no usable fundamental matrices" + (f" ({rejected} ill-conditioned pairs dropped)"
+        est = _empty(f"no usable {what}" + (f" ({rejected} ill-conditioned pairs dropped)"
                                                           if rejected else ""))
         est.pairs_rejected = rejected
         return est
@@ -314,12 +350,12 @@ def estimate_focal(fundamentals: Sequence[np.ndarray], image_size: Tuple[int, in
     g_eff = float(w_group.sum() ** 2 / (w_group * w_group).sum())
     design = max(n_eff / g_eff, 1.0)
     tau = float(p.robust_scale)
-    gaps = singular_value_gap(F, np.exp(logf), (width, height))         # (n, G)
+    gaps = gap(F, np.exp(logf), (width, height))                        # (n, G)
     rho = _rho(gaps, tau)
     J = w @ rho                                                          # (G,)
 
     def cost(lf: float) -> float:
-        c = singular_value_gap(F, np.array([math.exp(lf)]), (width, height))[:, 0]
+        c = gap(F, np.array([math.exp(lf)]), (width, height))[:, 0]
         return float(w @ _rho(c, tau))
 
     k = int(np.argmin(J))
@@ -362,13 +398,22 @@ def estimate_focal(fundamentals: Sequence[np.ndarray], image_size: Tuple[int, in
         reason = (f"focal poorly determined (rel. std {rel_std:.3g} > {p.confidence_scale:.3g}: little rotation, "
                   "degenerate motion or noisy F)")
     f_hat = math.exp(lf_hat)
-    gap_hat = singular_value_gap(F, np.array([f_hat]), (width, height))[:, 0]
+    gap_hat = gap(F, np.array([f_hat]), (width, height))[:, 0]
     return FocalEstimate(focal_px=f_hat, vfov_deg=vfov_from_focal(f_hat, height), rel_std=float(rel_std),
                          confidence=float(confidence), well_posed=bool(well), pairs_used=n, n_eff=n_eff,
                          groups_used=n_groups, pairs_rejected=rejected, design_effect=design,
                          at_bound=bool(at_bound), rel_std_profile=float(rel_profile),
                          rel_std_bootstrap=rel_boot, cost_min=J_min, gap_median=float(np.median(gap_hat)),
                          reason=reason, grid_focal_px=np.exp(logf), grid_cost=J)
+
+
+def estimate_focal_rotating(homographies: Sequence[np.ndarray], image_size: Tuple[int, int],
+                            weights: Optional[Sequence[float]] = None, params: Optional[SelfCalibParams] = None,
+                            groups: Optional[Sequence[int]] = None) -> FocalEstimate:
+    """Focal (px) of a camera that (nearly) only rotates, from its homographies x_b ~ H x_a (pixels): the search,
+    uncertainty and well_posed rule of estimate_focal on ``rotation_gap`` (see module doc)."""
+    return estimate_focal(homographies, image_size, weights, params, groups, gap=rotation_gap,
+                          usable=_usable_homography, what="homographies")
 
 
 def design_conditioning(pts_a: np.ndarray, pts_b: np.ndarray) -> float:

@@ -53,6 +53,8 @@ class EstimatorConfig:
     w_guess: float = 10.0
     w_support: float = 0.3  # 1.0 flattened real steps once the camera no longer sank (camera-level term)
     w_static_camera: float = 1e4
+    w_rotation_only_camera: float = 0.0
+    rotation_only_min_fraction: float = 0.95
     w_camera_level: float = 100.0  # dev d1-d10 (with w_support 0.3): subject 81.1 -> 75.6 mm, camera 49.4 -> 42.8
     support_lag_frames: int = 15
     support_robust_m: float = 0.03
@@ -98,6 +100,8 @@ class EstimatorConfig:
             raise ValueError(f"initial_vfov_deg {self.initial_vfov_deg} outside [1, 170]")
         if self.step_plane_labels not in STEP_PLANE_LABEL_CHOICES:
             raise ValueError(f"step_plane_labels {self.step_plane_labels!r}: one of {', '.join(STEP_PLANE_LABEL_CHOICES)}")
+        if not 0.0 <= self.rotation_only_min_fraction <= 1.0:
+            raise ValueError(f"rotation_only_min_fraction must be in [0, 1], got {self.rotation_only_min_fraction}")
         if self.stance_rule not in STANCE_RULE_CHOICES:
             raise ValueError(f"stance_rule {self.stance_rule!r}: one of {', '.join(STANCE_RULE_CHOICES)}")
 
@@ -154,6 +158,10 @@ DESCRIPTIONS: dict[str, str] = {
     "w_support": "weight of the piecewise-flat ground term on the lagged support height (Geman-McClure); 0 = off",
     "w_camera_level": "weight of the camera's vertical speed over support_lag_frames, per (m/s)^2: a handheld or "
                       "robot camera keeps its height (fixes the tilt gauge); 0 = off (drones, cranes)",
+    "w_rotation_only_camera": "weight of the camera's squared speed (per (m/frame)^2) in windows where odometry saw no "
+                              "parallax (rotation_only_min_fraction of the pairs homographies; variants with odometry)",
+    "rotation_only_min_fraction": "share of a window's valid odometry pairs that must be homographies for the "
+                                  "rotation-only camera prior (0-1)",
     "w_static_camera": "weight of the camera staying put over pairs odometry found static, per m^2 (variants with odometry)",
     "support_lag_frames": "lag of the support-height and camera-height differences, frames (about one step at 30 Hz)",
     "support_robust_m": "Geman-McClure scale of the support-height difference, m (steps well above it are free)",

@@ -196,6 +196,19 @@ def static_camera_loss(R_wc: torch.Tensor, centre: torch.Tensor, static: torch.T
     return (d2 * m).sum() / m.sum()
 
 
+def camera_speed_loss(centre: torch.Tensor) -> torch.Tensor:
+    """Mean squared step of the camera centre, (m/frame)^2. centre (T, 3) m; 0 if T < 2.
+
+    Used where odometry saw no parallax in a whole window (every pair a homography): the camera
+    turned but hardly moved. Without it the camera is free to travel along the view axis and absorb a
+    wrong focal length (the subject's size fits at every depth, and the legs fix only its motion in the
+    world), which on the radial dev bags let the camera travel 2.7 m instead of 0.3 m and kept the FoV
+    20 deg off. A soft prior, not a pin: where the subject's walk needs the camera to move, it does."""
+    if centre.shape[0] < 2:
+        return centre.new_zeros(())
+    return (centre[1:] - centre[:-1]).square().sum(-1).mean()
+
+
 def upright_loss(joints: torch.Tensor) -> torch.Tensor:
     """Gravity: averaged over the window, the trunk (pelvis -> neck) is vertical. Fixes the tilt gauge
     that reprojection and the local pose leave free (tilting camera and body together changes neither),

@@ -75,6 +75,9 @@ def _as(x, shape) -> Optional[np.ndarray]:
     return a.reshape(shape)
 
 
+MODEL_HOMOGRAPHY = 2
+"""gm_msgs/CameraDelta.MODEL_HOMOGRAPHY: the pair was explained by a homography (rotation-dominant, or a
+planar scene): R known, translation not."""
 MODEL_STATIC = 3
 """gm_msgs/CameraDelta.MODEL_STATIC: odometry found no camera motion between the two frames (R = I, t = 0)."""
 
@@ -96,6 +99,10 @@ class OdometryDelta:
     @property
     def static(self) -> bool:
         return bool(self.valid) and int(self.model) == MODEL_STATIC
+
+    @property
+    def rotation_only(self) -> bool:
+        return bool(self.valid) and int(self.model) == MODEL_HOMOGRAPHY
 
 
 @dataclass

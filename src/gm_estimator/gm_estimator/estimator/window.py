@@ -43,14 +43,16 @@ first pass (graduated non-convexity)."""
 class WindowOdometry:
     """Odometry deltas of a window's consecutive frame pairs (pair k = frames k, k+1).
 
-    rotation (T-1, 3, 3) R_ba; translation (T-1, 3) unit t_ba; rot_valid, trans_known, static (T-1,) bool
-    (static: odometry saw no camera motion, so the centre does not move either)."""
+    rotation (T-1, 3, 3) R_ba; translation (T-1, 3) unit t_ba; rot_valid, trans_known, static, rotation_only
+    (T-1,) bool (static: odometry saw no camera motion, so the centre does not move either; rotation_only: a
+    homography explained the pair, i.e. no parallax was seen)."""
 
     rotation: torch.Tensor
     translation: torch.Tensor
     rot_valid: torch.Tensor
     trans_known: torch.Tensor
     static: torch.Tensor
+    rotation_only: torch.Tensor
 
     @classmethod
     def from_deltas(cls, frame_indices: Sequence[int], deltas: Sequence[OdometryDelta]) -> "WindowOdometry":
@@ -72,6 +74,7 @@ class WindowOdometry:
         rv = torch.zeros(n, dtype=torch.bool)
         tk = torch.zeros(n, dtype=torch.bool)
         st = torch.zeros(n, dtype=torch.bool)
+        ro = torch.zeros(n, dtype=torch.bool)
         for k in range(n):
             d = by_pair.get((int(frame_indices[k]), int(frame_indices[k + 1])))
             if d is None or not d.valid:
@@ -79,15 +82,21 @@ class WindowOdometry:
             R[k] = torch.as_tensor(d.rotation, dtype=torch.float32)
             rv[k] = True
             st[k] = d.static
+            ro[k] = d.rotation_only
             tn = float(np.linalg.norm(d.translation))
             if d.translation_known and tn > 0:
                 t[k] = torch.as_tensor(np.asarray(d.translation) / tn, dtype=torch.float32)
                 tk[k] = True
-        return cls(R, t, rv, tk, st)
+        return cls(R, t, rv, tk, st, ro)
 
     @property
     def num_valid(self) -> int:
         return int(self.rot_valid.sum())
+
+    def rotation_only_fraction(self) -> float:
+        """Share of the valid pairs that only a homography explained (0 without valid pairs)."""
+        n = self.num_valid
+        return float(self.rotation_only.sum()) / n if n else 0.0
 
 
 @dataclass
@@ -352,6 +361,10 @@ class WindowOptimizer:
         if s.guess_joints is not None and s.iterations < cfg.guess_iterations:
             terms["guess"] = (j - s.guess_joints).square().sum(-1).mean()
             w["guess"] = cfg.w_guess
+        if (cfg.use_odometry and odometry is not None and cfg.w_rotation_only_camera > 0
+                and odometry.rotation_only_fraction() >= cfg.rotation_only_min_fraction):
+            terms["rotation_only_camera"] = L.camera_speed_loss(s.centre)
+            w["rotation_only_camera"] = cfg.w_rotation_only_camera
         if cfg.use_odometry and odometry is not None and cfg.w_static_camera > 0 and bool(odometry.static.any()):
             terms["static_camera"] = L.static_camera_loss(R_wc, s.centre, odometry.static)
             w["static_camera"] = cfg.w_static_camera
