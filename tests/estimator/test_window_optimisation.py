@@ -302,3 +302,18 @@ def test_the_camera_height_term_levels_a_sinking_initial_camera_path(model, scen
         z = r.centre[:, 2].numpy()
         sinks[w] = float(z[0] - z[-1])
     assert abs(sinks[100.0]) < 0.5 * abs(sinks[0.0]) and abs(sinks[100.0]) < 0.05, sinks  # 0.166 -> 0.037 m when written
+
+
+@pytest.mark.parametrize("homography_pairs, expected", [(30, True), (20, False)])
+def test_the_rotation_only_camera_prior_applies_to_windows_without_parallax(model, homography_pairs, expected):
+    """``w_rotation_only_camera``: the camera-speed prior enters the objective only where at least
+    ``rotation_only_min_fraction`` of the window's odometry pairs were homographies."""
+    from dataclasses import replace
+    frames, deltas, _ = walk_scene(30, seed=8, static_camera=True)
+    deltas = [replace(d, model=2 if k < homography_pairs else 1) for k, d in enumerate(deltas)]
+    cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=30, stride_frames=29, w_rotation_only_camera=100.0)
+    opt = WindowOptimizer(model, cfg)
+    obs = WindowObservations.stack(frames)
+    odo = WindowOdometry.from_deltas(obs.frame_indices, deltas)
+    r = opt.optimise(opt.initialise(obs, odo), 0, odo)
+    assert ("rotation_only_camera" in r.losses) == expected
