@@ -138,8 +138,9 @@ class OdometryNode(Node):
         dp("adopt_estimator_focal", True, _str("use BiasTarget.focal_px as the current focal from then on"))
         dp("image_queue_depth", _IMAGE_QUEUE_DEPTH, _int(1, 100000, "images queued while a biased re-run blocks "
                                                              "the node (older ones are dropped)"))
-        dp("self_calibrate", True, _str("estimate the focal from F of frame pairs focal_span apart and publish it "
-                                        "(adopted for E once well posed; off with known_intrinsics)"))
+        dp("self_calibrate", True, _str("estimate the focal from F of frame pairs focal_span apart (from their H "
+                                        "where the camera only turns) and publish it (adopted for E once well "
+                                        "posed; off with known_intrinsics)"))
         dp("focal_span", 8, _int(2, 100, "frames between the frames of a self-calibration pair"))
         dp("focal_topic", "/odometry/focal", _str("gm_msgs/FocalEstimate output"))
         dp("cache_pairs", 300, _int(2, 100000, "match records kept for biased re-runs (LRU)"))
