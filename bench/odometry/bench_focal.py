@@ -3,7 +3,8 @@
 
 For every bag the images go through VisualOdometry.process() (consecutive pairs) and match_pair() for pairs
 (i - span, i), every STRIDE-th i, for each span of --spans; VisualOdometry.focal_estimate() then runs on
-several pair sets (configurations). Only the benchmark reads the true K (/camera/camera_info) and the true
+several pair sets (configurations), and VisualOdometry.focal_estimate_rotating() on the homography pairs
+(FALLBACK_CONFIGS: alone, and as the focal tracker combines the two; at the end of each bag). Only the benchmark reads the true K (/camera/camera_info) and the true
 camera poses (/gt/camera_pose, for the rotation-angle diagnostics); the estimator sees images only.
 
     .venv/bin/python bench/odometry/bench_focal.py [--quick] [--out out/bench_focal]
@@ -49,6 +50,10 @@ STRIDE = 2
 #: Configurations reported: name -> (spans of the pairs used, SelfCalibParams overrides).
 CONFIGS = {"consecutive": ((1,), {}), "span8": ((8,), {}), "span16": ((16,), {}), "span8+16": ((8, 16), {}),
            "span8+16-nocond": ((8, 16), {"min_conditioning": 0.0})}
+#: Configurations of the rotating-camera estimate (homography pairs of one span, VisualOdometry.
+#: focal_estimate_rotating) and of the focal tracker's rule (the fundamental estimate of that span when well
+#: posed, else the rotating one when that is): name -> (span, method).
+FALLBACK_CONFIGS = {"rotating-span8": (8, "rotating"), "tracker-span8": (8, "tracker")}
 #: Configuration of the main table.
 MAIN_CONFIG = "span8+16"
 IMAGE_TOPICS = ("/camera/image/compressed", "/camera/image")
@@ -144,6 +149,25 @@ def evaluate_bag(path, spans, calib):
                  median_gt_rotation_deg=float(np.median(rot)) if rot else float("nan"),
                  calibration_s=t_cal)
         res["configs"][name] = d
+    for name, (span, method) in FALLBACK_CONFIGS.items():
+        if span not in spans:
+            continue
+        t1 = time.perf_counter()
+        est = vo.focal_estimate_rotating(calib, min_span=span, max_span=span)
+        used = [p for p in vo.homography_pairs() if p[1] - p[0] == span]
+        if method == "tracker":
+            fund = vo.focal_estimate(calib, min_span=span, max_span=span)
+            if fund.well_posed or not est.well_posed:
+                est = fund
+                used = [p for p in vo.fundamental_pairs() if p[1] - p[0] == span]
+        t_cal = time.perf_counter() - t1
+        rot = [rot_angle_deg(rots[a], rots[b]) for a, b, *_ in used] if rots else []
+        d = est.as_dict()
+        d.update(vfov_err_deg=(est.vfov_deg - vfov_true) if math.isfinite(est.vfov_deg) else float("nan"),
+                 focal_rel_err=(est.focal_px / f_true - 1.0) if math.isfinite(est.focal_px) else float("nan"),
+                 median_gt_rotation_deg=float(np.median(rot)) if rot else float("nan"),
+                 calibration_s=t_cal)
+        res["configs"][name] = d
     return res
 
 
@@ -199,7 +223,7 @@ def main():
     print(f"\n{'config':<16}{'path':<17}{'bags':>5}{'ok':>4}{'med |err| ok':>13}{'max |err| ok':>13}"
           f"{'med |err| all':>14}{'ok & |f err| > 5%':>19}")
     summary = {}
-    for cfg in CONFIGS:
+    for cfg in list(CONFIGS) + list(FALLBACK_CONFIGS):
         for path in PATHS:
             rs = [r["configs"][cfg] for r in results if r["path"] == path and cfg in r["configs"]]
             if not rs:
@@ -220,7 +244,7 @@ def main():
     # Calibration of the reported uncertainty: z = log(f_est / f_true) / rel_std over all bags with an estimate.
     print(f"\n{'config':<16}{'bags':>5}{'rms z':>7}{'|z| > 2':>8}{'rms z boot':>11}{'rms z prof/sqrt(deff)':>22}")
     calibration = {}
-    for cfg in CONFIGS:
+    for cfg in list(CONFIGS) + list(FALLBACK_CONFIGS):
         cs = [r["configs"][cfg] for r in results if cfg in r["configs"]]
         cs = [c for c in cs if math.isfinite(c["focal_rel_err"]) and math.isfinite(c["rel_std"])]
         if not cs:
@@ -241,6 +265,7 @@ def main():
           f"focal_estimate ({MAIN_CONFIG}, ~{np.median([r['configs'][MAIN_CONFIG]['pairs_used'] for r in results]):.0f}"
           f" pairs) median {np.median(fe):.0f} ms")
     out = {"main_config": MAIN_CONFIG, "configs": {k: [list(v[0]), v[1]] for k, v in CONFIGS.items()},
+           "fallback_configs": {k: list(v) for k, v in FALLBACK_CONFIGS.items()},
            "stride": STRIDE, "calibration_of_uncertainty": calibration,
            "duration_s": args.duration, "calibration": calib.__dict__, "results": results, "summary": summary}
     with open(os.path.join(args.out, "bench_focal.json"), "w") as fh:
