@@ -330,10 +330,7 @@ class VisualOdometry:
         if self._image_size is None or not pairs:
             return FocalEstimate(float("nan"), float("nan"), float("inf"), 0.0, False, 0,
                                  reason="no fundamental pairs yet")
-        Fs = np.stack([p[2] for p in pairs])
-        w = np.array([p[3] for p in pairs], dtype=float)
-        block = max(abs(p[1] - p[0]) for p in pairs)
-        groups = np.array([p[1] // block for p in pairs])
+        Fs, w, groups = _self_calibration_inputs(pairs)
         cond = np.array([p[4] for p in pairs], dtype=float)
         return _focal_from_fundamentals(Fs, self._image_size, w, params, groups=groups, conditioning=cond)
 
@@ -346,10 +343,7 @@ class VisualOdometry:
         if self._image_size is None or not pairs:
             return FocalEstimate(float("nan"), float("nan"), float("inf"), 0.0, False, 0,
                                  reason="no homography pairs yet")
-        Hs = np.stack([p[2] for p in pairs])
-        w = np.array([p[3] for p in pairs], dtype=float)
-        block = max(abs(p[1] - p[0]) for p in pairs)
-        groups = np.array([p[1] // block for p in pairs])
+        Hs, w, groups = _self_calibration_inputs(pairs)
         return _focal_from_homographies(Hs, self._image_size, w, params, groups=groups)
 
     # ---------------------------------------------------------------------------------------- housekeeping
@@ -386,6 +380,15 @@ class VisualOdometry:
         total = sum(self._counts.values())
         return {"pairs": total, **self._counts,
                 "fractions": {k: (v / total if total else 0.0) for k, v in self._counts.items()}}
+
+
+def _self_calibration_inputs(pairs: List[tuple]):
+    """Kept pairs (a, b, M, inliers, conditioning) -> matrices (N, 3, 3), inlier weights (N,) and bootstrap groups
+    (N,): time blocks of the largest span (pairs whose later frames b fall in one block share frames)."""
+    Ms = np.stack([p[2] for p in pairs])
+    w = np.array([p[3] for p in pairs], dtype=float)
+    block = max(abs(p[1] - p[0]) for p in pairs)
+    return Ms, w, np.array([p[1] // block for p in pairs])
 
 
 def answer_bias_target(vo: VisualOdometry, frame_indices: Sequence[int], camera_poses_world: np.ndarray,

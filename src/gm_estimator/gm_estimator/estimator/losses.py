@@ -199,11 +199,11 @@ def static_camera_loss(R_wc: torch.Tensor, centre: torch.Tensor, static: torch.T
 def camera_speed_loss(centre: torch.Tensor) -> torch.Tensor:
     """Mean squared step of the camera centre, (m/frame)^2. centre (T, 3) m; 0 if T < 2.
 
-    Used where odometry saw no parallax in a whole window (every pair a homography): the camera
-    turned but hardly moved. Without it the camera is free to travel along the view axis and absorb a
-    wrong focal length (the subject's size fits at every depth, and the legs fix only its motion in the
-    world), which on the radial dev bags let the camera travel 2.7 m instead of 0.3 m and kept the FoV
-    20 deg off. A soft prior, not a pin: where the subject's walk needs the camera to move, it does."""
+    For windows in which odometry saw no parallax (nearly every pair a homography): the camera turned
+    but hardly moved. Nothing else stops the estimated camera from drifting along the view axis (the
+    subject's size fits at every depth; the legs fix only its motion in the world). A soft prior, not a
+    pin; off by default (``w_rotation_only_camera`` 0), because odometry on real videos also returns
+    homographies for a camera that follows the person (README, tenth session)."""
     if centre.shape[0] < 2:
         return centre.new_zeros(())
     return (centre[1:] - centre[:-1]).square().sum(-1).mean()
