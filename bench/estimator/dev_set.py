@@ -85,12 +85,12 @@ def report(tag: str, variant: str, sets: list[str], results: dict[str, dict], sp
         v = [r["scores"][m] for r in results.values() if r.get("scores") and r["scores"].get(m) is not None]
         means.append(f"**{np.mean(v):.1f}**" if v else "-")
     lines.append(f"| mean | | | | " + " | ".join(means) + " | |")
-    for key, col, label in ((0, "terrain", "by terrain (table 5.1)"), (1, "path", "by camera path (table 5.3)")):
-        groups = sorted({("flat" if bags[n][0] == "flat" else "obstacle") if key == 0 else bags[n][1] for n in results})
+    groupings = (("terrain", "by terrain (table 5.1)", lambda n: "flat" if bags[n][0] == "flat" else "obstacle"),
+                 ("path", "by camera path (table 5.3)", lambda n: bags[n][1]))
+    for col, label, group_of in groupings:
         lines += ["", f"{label}:", "", f"| {col} | " + " | ".join(SHORT) + " | bags |", "|---" * (len(SHORT) + 2) + "|"]
-        for grp in groups:
-            members = [r for n, r in results.items()
-                       if (("flat" if bags[n][0] == "flat" else "obstacle") if key == 0 else bags[n][1]) == grp]
+        for grp in sorted({group_of(n) for n in results}):
+            members = [r for n, r in results.items() if group_of(n) == grp]
             cells = []
             for m in METRICS:
                 v = [r["scores"][m] for r in members if r.get("scores") and r["scores"].get(m) is not None]

@@ -141,14 +141,7 @@ def evaluate_bag(path, spans, calib):
             est = vo.focal_estimate(cp, min_span=min(cfg_spans), max_span=max(cfg_spans))
             if set(range(min(cfg_spans), max(cfg_spans) + 1)) & set(spans) != set(cfg_spans):
                 raise RuntimeError("configuration spans must be the only spans in their range")
-        t_cal = time.perf_counter() - t1
-        rot = [rot_angle_deg(rots[a], rots[b]) for a, b, *_ in pairs] if rots else []
-        d = est.as_dict()
-        d.update(vfov_err_deg=(est.vfov_deg - vfov_true) if math.isfinite(est.vfov_deg) else float("nan"),
-                 focal_rel_err=(est.focal_px / f_true - 1.0) if math.isfinite(est.focal_px) else float("nan"),
-                 median_gt_rotation_deg=float(np.median(rot)) if rot else float("nan"),
-                 calibration_s=t_cal)
-        res["configs"][name] = d
+        res["configs"][name] = _config_result(est, pairs, rots, vfov_true, f_true, time.perf_counter() - t1)
     for name, (span, method) in FALLBACK_CONFIGS.items():
         if span not in spans:
             continue
@@ -160,15 +153,20 @@ def evaluate_bag(path, spans, calib):
             if fund.well_posed or not est.well_posed:
                 est = fund
                 used = [p for p in vo.fundamental_pairs() if p[1] - p[0] == span]
-        t_cal = time.perf_counter() - t1
-        rot = [rot_angle_deg(rots[a], rots[b]) for a, b, *_ in used] if rots else []
-        d = est.as_dict()
-        d.update(vfov_err_deg=(est.vfov_deg - vfov_true) if math.isfinite(est.vfov_deg) else float("nan"),
-                 focal_rel_err=(est.focal_px / f_true - 1.0) if math.isfinite(est.focal_px) else float("nan"),
-                 median_gt_rotation_deg=float(np.median(rot)) if rot else float("nan"),
-                 calibration_s=t_cal)
-        res["configs"][name] = d
+        res["configs"][name] = _config_result(est, used, rots, vfov_true, f_true, time.perf_counter() - t1)
     return res
+
+
+def _config_result(est, pairs, rots, vfov_true, f_true, calibration_s):
+    """One configuration's row: the estimate's summary, its errors against the true FoV / focal, and the median
+    true rotation between the frames of the pairs it used (deg)."""
+    rot = [rot_angle_deg(rots[a], rots[b]) for a, b, *_ in pairs] if rots else []
+    d = est.as_dict()
+    d.update(vfov_err_deg=(est.vfov_deg - vfov_true) if math.isfinite(est.vfov_deg) else float("nan"),
+             focal_rel_err=(est.focal_px / f_true - 1.0) if math.isfinite(est.focal_px) else float("nan"),
+             median_gt_rotation_deg=float(np.median(rot)) if rot else float("nan"),
+             calibration_s=calibration_s)
+    return d
 
 
 def _fmt(x, spec):

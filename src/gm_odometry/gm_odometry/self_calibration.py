@@ -223,22 +223,23 @@ def _rho(c: np.ndarray, tau: float) -> np.ndarray:
     return tau * tau * np.log1p((c / tau) ** 2)
 
 
+def _finite_with_rank(M: np.ndarray, rank: int) -> np.ndarray:
+    """(N,) bool: finite (N, 3, 3) matrices whose ``rank`` largest singular values are all non-negligible."""
+    ok = np.isfinite(M).all(axis=(1, 2))
+    s = np.zeros((len(M), 3))
+    if ok.any():
+        s[ok] = np.linalg.svd(M[ok], compute_uv=False)
+    return ok & (s[:, rank - 1] > 1e-9 * np.maximum(s[:, 0], 1e-300))
+
+
 def _usable(F: np.ndarray) -> np.ndarray:
     """(N,) bool: finite F with at least two non-negligible singular values (a rank-2 fundamental matrix)."""
-    ok = np.isfinite(F).all(axis=(1, 2))
-    s = np.zeros((len(F), 3))
-    if ok.any():
-        s[ok] = np.linalg.svd(F[ok], compute_uv=False)
-    return ok & (s[:, 1] > 1e-9 * np.maximum(s[:, 0], 1e-300))
+    return _finite_with_rank(F, 2)
 
 
 def _usable_homography(H: np.ndarray) -> np.ndarray:
     """(N,) bool: finite, invertible homographies (all three singular values non-negligible)."""
-    ok = np.isfinite(H).all(axis=(1, 2))
-    s = np.zeros((len(H), 3))
-    if ok.any():
-        s[ok] = np.linalg.svd(H[ok], compute_uv=False)
-    return ok & (s[:, 2] > 1e-9 * np.maximum(s[:, 0], 1e-300))
+    return _finite_with_rank(H, 3)
 
 
 def _parabolic_min(x: np.ndarray, y: np.ndarray) -> np.ndarray:
