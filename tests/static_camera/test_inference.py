@@ -63,3 +63,23 @@ def test_missing_frames_are_interpolated_and_flagged(model, held_out):
 def test_no_detection_at_all_raises(model):
     with pytest.raises(NoDetectionsError):
         predict(model, np.zeros((5, 33, 2)), np.zeros((5, 33)), 540, 960)
+
+
+def test_evaluation_reports_errors_by_subject_distance(model, held_out):
+    """gm-eval-static-camera's by-distance table (thesis 4.5.5 reports translation only as a mean): each
+    sequence falls in the bin of its pelvis' median horizontal distance, and a bin's cells are the means
+    of its sequences."""
+    from gm_estimator.static_camera.evaluate import distance_table, evaluate_model
+
+    res = evaluate_model(model, held_out)
+    rows = res["per_sequence"]
+    assert len(rows) == len(held_out)
+    for r, s in zip(rows, held_out):
+        d = np.linalg.norm(s.joints[:, 0, :2], axis=-1)
+        assert d.min() <= r["distance_m"] <= d.max()
+    edges = (0.0, float(np.median([r["distance_m"] for r in rows])), float("inf"))
+    lines = distance_table(rows, edges).splitlines()
+    near = [r for r in rows if r["distance_m"] < edges[1]]
+    assert lines[2].startswith(f"| 0-{edges[1]:g} | {len(near)} | ")
+    assert f"{np.mean([r['translation_mm'] for r in near]):.1f}" == lines[2].split("|")[3].strip()
+    assert lines[3].startswith(f"| >= {edges[1]:g} | {len(rows) - len(near)} | ")

@@ -12,12 +12,15 @@ one shot through the public API (``inference.predict``). Per sequence:
   error [mm];
 
 then means over sequences. Writes ``results.json`` and ``results.md`` under ``--out`` and prints the
-Markdown table.
+Markdown table, followed by the full model's held-out errors by the subject's distance from the camera
+(:data:`DISTANCE_BINS_M`; the median over valid frames of the pelvis' true horizontal distance): the
+translation error grows with the distance, since the depth comes from the person's size in the image.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 from typing import Sequence
@@ -36,6 +39,8 @@ DEFAULT_TRAIN_SEQUENCES = 32
 M_TO_MM = 1000.0
 TARGETS = {"translation_mm": 531.0, "fov_deg": 3.9, "pitch_deg": 3.0, "camera_height_mm": 35.0}
 """Table 4.3 / 4.2 levels this issue aims for (translation: below the CP only-FC 531 mm)."""
+DISTANCE_BINS_M = (0.0, 4.0, 6.0, 8.0, math.inf)
+"""Edges of the by-distance table [m, 1.72 m body scale]."""
 COLUMNS = (("translation_mm", "translation (mm)"), ("fov_deg", "FoV (deg)"), ("pitch_deg", "pitch (deg)"),
            ("roll_deg", "roll (deg)"), ("camera_height_mm", "camera height (mm)"), ("mpjpe_mm", "MPJPE (mm)"))
 
@@ -55,11 +60,13 @@ def sequence_errors(est: StaticCameraEstimate, seq: SyntheticSequence) -> dict:
         "roll_deg": abs(est.roll_deg - cam.roll_deg),
         "camera_height_mm": abs(est.camera_height_m - cam.height_m) * M_TO_MM,
         "valid_fraction": float(v.mean()),
+        "distance_m": float(np.median(np.linalg.norm(seq.joints[v, 0, :2], axis=-1))),
     }
 
 
 def evaluate_model(model: StaticCameraNet, seqs: Sequence[SyntheticSequence]) -> dict:
-    """Means (and medians, ``*_median``) over sequences of :func:`sequence_errors`; + seconds per sequence."""
+    """Means (and medians, ``*_median``) over sequences of :func:`sequence_errors`; + seconds per sequence
+    and ``per_sequence``, the rows themselves."""
     rows, t0 = [], time.time()
     for s in seqs:
         est = predict(model, s.keypoints_px, s.confidence, s.camera.width, s.camera.height)
@@ -68,7 +75,21 @@ def evaluate_model(model: StaticCameraNet, seqs: Sequence[SyntheticSequence]) ->
     out.update({f"{k}_median": float(np.median([r[k] for r in rows])) for k in rows[0] if k != "valid_fraction"})
     out["sequences"] = len(rows)
     out["seconds_per_sequence"] = (time.time() - t0) / len(rows)
+    out["per_sequence"] = rows
     return out
+
+
+def distance_table(rows: Sequence[dict], bins: Sequence[float] = DISTANCE_BINS_M) -> str:
+    """Markdown table of mean errors of the sequences (:func:`sequence_errors` rows) in each distance bin."""
+    head = "| subject distance (m) | sequences | " + " | ".join(c for _, c in COLUMNS) + " |"
+    lines = [head, "|" + "---|" * (len(COLUMNS) + 2)]
+    for lo, hi in zip(bins[:-1], bins[1:]):
+        sel = [r for r in rows if lo <= r["distance_m"] < hi]
+        label = f"{lo:g}-{hi:g}" if math.isfinite(hi) else f">= {lo:g}"
+        cells = [f"{np.mean([r[k] for r in sel]):.1f}" if k.endswith("mm") else f"{np.mean([r[k] for r in sel]):.2f}"
+                 for k, _ in COLUMNS] if sel else ["–"] * len(COLUMNS)
+        lines.append(f"| {label} | {len(sel)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def markdown_table(results: dict) -> str:
@@ -122,6 +143,8 @@ def main(argv=None) -> int:
         for dname, seqs in data.items():
             results[f"{mname} @ {dname}"] = evaluate_model(m, seqs)
     table = markdown_table(results)
+    first = next(iter(results))  # the full model on the held-out subjects
+    table += f"\n\nBy subject distance ({first.replace(' @ ', ', ')}):\n\n" + distance_table(results[first]["per_sequence"])
     print(table)
     info = {"command": "python -m gm_estimator.static_camera.evaluate " + " ".join(argv if argv is not None else
                                                                                  __import__("sys").argv[1:]),
