@@ -9,8 +9,7 @@ from gm_estimator.cvae import data as D
 from gm_estimator.cvae.model import CVAEConfig, MotionCVAE
 from gm_estimator.cvae.rollout import DEFAULT_WEIGHTS, encode_sequence, load_pretrained, rollout, sample_prior
 from gm_estimator.body.topology import FOOT_JOINTS
-from gm_estimator.cvae.train import (foot_velocity, heading_joints, normalization_stats, prior_contact_velocity,
-                                     window_loss)
+from gm_estimator.cvae.train import foot_velocity, heading_joints, normalization_stats, window_loss
 
 torch.set_num_threads(1)
 TINY = CVAEConfig(latent=8, enc_hidden=32, dec_hidden=48, dec_layers=2)
@@ -120,30 +119,6 @@ def test_contact_velocity_term_penalises_a_sliding_planted_foot(tiny, clip):
     _, moved = window_loss(tiny, sk, slid, 0.0, 1e-3, sample_z=False)
     assert batch["contact"].sum() > 0
     assert moved["contact_vel"] > base["contact_vel"] + 1.0
-
-
-def test_prior_contact_velocity_trains_the_decoder_only(tiny, clip):
-    """The contact-velocity term on the model's own prior rollouts is differentiable in the decoder, while
-    the prior and posterior networks get no gradient from it (so it cannot steer rollouts to standing still);
-    window_loss reports it only when switched on."""
-    import copy
-    tiny = copy.deepcopy(tiny)
-    torch.manual_seed(0)
-    torch.nn.init.normal_(tiny.decoder.out.weight, std=0.01)  # an untrained decoder ignores z (zero output layer)
-    sk = SkeletonModel()
-    batch = D.WindowSampler([clip], 8, seed=0).sample(4)
-    v = prior_contact_velocity(tiny, sk, batch["feat"][:, 0], batch["beta"], steps=6, prefix=5)
-    assert v.ndim == 0 and torch.isfinite(v) and v.item() > 0.0
-    v.backward()
-    assert sum(p.grad.abs().sum() for p in tiny.decoder.parameters() if p.grad is not None) > 0
-    for name, net in (("prior", tiny.prior_net), ("posterior", tiny.encoder)):
-        assert all(p.grad is None or p.grad.abs().sum() == 0 for p in net.parameters()), name
-    tiny.zero_grad()
-    _, off = window_loss(tiny, sk, batch, 1.0, 1e-3)
-    torch.manual_seed(0)
-    on_loss, on = window_loss(tiny, sk, batch, 1.0, 1e-3, w_prior_contact_vel=1.0, prior_window=4, prior_prefix=3)
-    assert "prior_contact_vel" not in off and on["prior_contact_vel"] > 0.0
-    assert on["loss"] == pytest.approx(on_loss.item())
 
 
 def test_fixed_ground_mismatch_raises(tiny, clip):

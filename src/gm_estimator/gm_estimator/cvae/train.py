@@ -9,13 +9,6 @@ Loss per decoded frame (means over batch and time):
            (FK of the decoded rotations, root velocity and yaw rate against the decoder's input state),
            w_t = max(true contact label, predicted contact probability (no gradient into the head)):
            HuMoR's contact-velocity regulariser, so a foot the model puts down stays down in rollouts
-  pcvel  = the same term on the model's own *prior* rollouts (``--w-prior-contact-vel``, off by default):
-           from the window's first true state, a no-gradient prefix of a random length in
-           [0, ``--prior-prefix``] prior steps (z_t ~ p(z | x_{t-1})) leads to the states a long free
-           rollout visits, then ``--prior-window`` steps with gradients, weighted by the predicted contact
-           probability alone (no labels exist there; detached); only the decoder learns from it.
-           Teacher-forced and own-prediction chains only ever start from true states, so without it
-           nothing trains the feet of a 10 s free rollout
 Scheduled sampling (HuMoR): the decoder's previous state is the ground truth for the first
 TF_FRACTION of training, then each sample of the batch uses its own prediction with a probability
 rising linearly to 1 at SS_END_FRACTION, and own predictions only after that. Gradients flow through
@@ -63,9 +56,6 @@ W_CONTACT = 0.1
 W_PLANE = 0.1
 W_STATE_HEAD = 0.05
 W_CONTACT_VEL = 0.1
-W_PRIOR_CONTACT_VEL = 0.0  # the base recipe; the shipped fine-tune's value is in the model card
-PRIOR_WINDOW = WINDOW  # prior steps with gradients per batch for pcvel
-PRIOR_PREFIX = 0       # max no-gradient prior steps before them
 CONTACT_VEL_SCALE = 0.3  # m/s: the contact label's own speed threshold (contacts.C_FC)
 TF_FRACTION = 0.2      # teacher forcing only
 SS_END_FRACTION = 0.55  # own predictions only from here on
@@ -101,36 +91,8 @@ def foot_velocity(x_in: torch.Tensor, x_out: torch.Tensor, j_in: torch.Tensor, j
     return tv[:, :, None] + moved * fps
 
 
-def prior_contact_velocity(model: MotionCVAE, sk: SkeletonModel, x0: torch.Tensor, beta: torch.Tensor,
-                           steps: int, prefix: int) -> torch.Tensor:
-    """pcvel of the module docstring: mean over steps, feet and batch of p_contact * |v_foot|^2 /
-    CONTACT_VEL_SCALE^2 on a prior rollout from x0 (B, F) (beta (B, K)), after ``prefix`` no-gradient
-    prior steps. Differentiable in the decoder only: with gradients into the prior network too, a
-    fine-tune (weight 0.1) made free rollouts stand still (predicted contact fraction 0.97, static feet
-    0.92 against the data's 0.47) instead of keeping planted feet planted."""
-    x = x0
-    with torch.no_grad():
-        for _ in range(prefix):
-            mp, lp = model.prior(x)
-            x, _, _ = model.decode(x, mp + torch.exp(0.5 * lp) * torch.randn_like(mp))
-    ins, outs, logits = [], [], []
-    for _ in range(steps):
-        with torch.no_grad():  # the prior net gets no gradient: it could buy the term off by steering to standing
-            mp, lp = model.prior(x)
-        xt, c, _ = model.decode(x, mp + torch.exp(0.5 * lp) * torch.randn_like(mp))
-        ins.append(x); outs.append(xt); logits.append(c)
-        x = xt
-    x_in, xh = torch.stack(ins, 1), torch.stack(outs, 1)
-    v = foot_velocity(x_in, xh, heading_joints(sk, beta, x_in), heading_joints(sk, beta, xh),
-                      model.config.fixed_ground)
-    w = torch.sigmoid(torch.stack(logits, 1)).detach()
-    return (w * (v ** 2).sum(-1)).mean() / CONTACT_VEL_SCALE ** 2
-
-
 def window_loss(model: MotionCVAE, sk: SkeletonModel, batch: dict, p_own: float, kl_w: float,
-                sample_z: bool = True, w_contact_vel: float = W_CONTACT_VEL,
-                w_prior_contact_vel: float = W_PRIOR_CONTACT_VEL, prior_window: int = PRIOR_WINDOW,
-                prior_prefix: int = PRIOR_PREFIX) -> tuple[torch.Tensor, dict]:
+                sample_z: bool = True, w_contact_vel: float = W_CONTACT_VEL) -> tuple[torch.Tensor, dict]:
     """Loss of one batch of windows (B, L+1, F) (see module docstring). Returns (loss, parts)."""
     x = batch["feat"]
     B, L1, F = x.shape
@@ -173,11 +135,6 @@ def window_loss(model: MotionCVAE, sk: SkeletonModel, batch: dict, p_own: float,
         + w_contact_vel * cvel
     parts = {"loss": loss.item(), "rec": rec.item(), "joint": joint.item(), "kl": kl.item(),
              "bce_contact": bce_c.item(), "bce_plane": bce_s.item(), "contact_vel": cvel.item()}
-    if w_prior_contact_vel > 0.0:
-        prefix = int(torch.randint(0, prior_prefix + 1, ())) if prior_prefix > 0 else 0
-        pcvel = prior_contact_velocity(model, sk, x[:, 0], batch["beta"], prior_window, prefix)
-        loss = loss + w_prior_contact_vel * pcvel
-        parts.update(loss=loss.item(), prior_contact_vel=pcvel.item())
     return loss, parts
 
 
@@ -245,12 +202,6 @@ def main(argv=None) -> int:
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--w-contact-vel", type=float, default=W_CONTACT_VEL,
                     help="weight of the contact-velocity term (0 = off, the loss before it existed)")
-    ap.add_argument("--w-prior-contact-vel", type=float, default=W_PRIOR_CONTACT_VEL,
-                    help="weight of the contact-velocity term on the model's own prior rollouts (pcvel; 0 = off)")
-    ap.add_argument("--prior-window", type=int, default=PRIOR_WINDOW,
-                    help="prior-rollout steps with gradients per batch for pcvel")
-    ap.add_argument("--prior-prefix", type=int, default=PRIOR_PREFIX,
-                    help="pcvel starts after a random number of no-gradient prior steps in [0, this]")
     ap.add_argument("--finetune", default=None, metavar="WEIGHTS",
                     help="start from these weights and run only the own-prediction tail of the schedule")
     ap.add_argument("--window", type=int, default=WINDOW)
@@ -337,8 +288,7 @@ def main(argv=None) -> int:
             for g in opt.param_groups:
                 g["lr"] = lr
             loss, parts = window_loss(model, sk, tr_s.sample(a.batch), p_own, kl_w,
-                                      w_contact_vel=a.w_contact_vel, w_prior_contact_vel=a.w_prior_contact_vel,
-                                      prior_window=a.prior_window, prior_prefix=a.prior_prefix)
+                                      w_contact_vel=a.w_contact_vel)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), GRAD_CLIP)
