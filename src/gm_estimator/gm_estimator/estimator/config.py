@@ -40,7 +40,9 @@ class EstimatorConfig:
     focal_lr: float = 0.01
     # loss weights (eq. 5.19 plus the prior and regularisers)
     w_rep: float = 1.0
-    w_pose: float = 40.0  # dev d1-d10 with observed contacts: MPJPE 45.0 -> 41.0 mm (20 -> 40), subject 81.8 -> 81.1
+    # 40 -> 100 (eleventh session): MPJPE dev d1-d10 38.1 -> 35.4 mm, held out h1-h10 40.4 -> 36.5 (subject 76.5 -> 74.3);
+    # the held-out four 90-degree bags are mixed (complete flat 52.5 -> 46.4, obstacle 86.5 -> 92.2 mm); 200: dev subject 71.7
+    w_pose: float = 100.0
     w_shape: float = 0.01
     w_prior: float = 0.03
     w_skate: float = 1000.0  # dev d1-d10 with the camera-level term, 200 / 1000: subject 75.6 / 68.2 mm
