@@ -103,6 +103,12 @@ RECORDER_LAG_S = 2.0
 allowance, a full-suite CI run once missed the estimates of the last second before the flush window."""
 
 
+RECORDER_MATCH_S = 2.0
+"""At most this long after the discovery sleep the recorder must be receiving estimates."""
+MIN_SURE_ESTIMATES = 10
+"""Estimates that must fall in the checked span (about 30 per second are published)."""
+
+
 def test_recorder_sigkill_keeps_every_estimate_flushed_before_the_signal(graph, tmp_path):
     g, obs = graph
     bag = tmp_path / "rec"
@@ -126,10 +132,18 @@ def test_recorder_sigkill_keeps_every_estimate_flushed_before_the_signal(graph, 
     recover(bag, tmp_path / "fixed")
     with BagReader(tmp_path / "fixed") as r:
         got = {(m.frame_index, m.window_id, m.final, m.iteration) for _, _, m in r.messages(["/estimator/global"])}
-    # every estimate the observer saw between recording start and the last flush before the kill is on disk
-    # (allowing the recorder, a separate subscriber, to receive it up to RECORDER_LAG_S after the observer)
-    sure = [m for t, m in obs.estimates if t_on <= t <= t_kill - 2 * flush_s - RECORDER_LAG_S]
-    assert sure
-    missing = [(m.frame_index, m.window_id) for m in sure
-               if (m.frame_index, m.window_id, m.final, m.iteration) not in got]
+    # Every estimate the observer saw between the recorder's first message and the last flush before the kill
+    # is on disk (allowing the recorder, a separate subscriber, to receive it up to RECORDER_LAG_S after the
+    # observer). The start is the first estimate on disk, not a fixed discovery sleep: on a loaded machine the
+    # recorder's subscription was once matched 0.7 s after the sleep, and the estimates published before that
+    # were never sent to it (a discovery delay, not a lost flush).
+    def key(m):
+        return (m.frame_index, m.window_id, m.final, m.iteration)
+    recorded = [t for t, m in obs.estimates if t >= t_on and key(m) in got]
+    assert recorded, "the recorder wrote none of the estimates the observer saw"
+    t_first = min(recorded)
+    assert t_first - t_on < RECORDER_MATCH_S, f"the recorder's first estimate came {t_first - t_on:.1f} s late"
+    sure = [m for t, m in obs.estimates if t_first <= t <= t_kill - 2 * flush_s - RECORDER_LAG_S]
+    assert len(sure) >= MIN_SURE_ESTIMATES, len(sure)
+    missing = [(m.frame_index, m.window_id) for m in sure if key(m) not in got]
     assert not missing, missing[:10]
