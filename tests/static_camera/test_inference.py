@@ -69,10 +69,9 @@ def test_evaluation_reports_errors_by_subject_distance(model, held_out):
     """gm-eval-static-camera's by-distance table (thesis 4.5.5 reports translation only as a mean): each
     sequence falls in the bin of its pelvis' median horizontal distance, and a bin's cells are the means
     of its sequences."""
-    from gm_estimator.static_camera.evaluate import distance_table, evaluate_model
+    from gm_estimator.static_camera.evaluate import distance_table, sequence_rows
 
-    res = evaluate_model(model, held_out)
-    rows = res["per_sequence"]
+    rows, _ = sequence_rows(model, held_out)
     assert len(rows) == len(held_out)
     for r, s in zip(rows, held_out):
         d = np.linalg.norm(s.joints[:, 0, :2], axis=-1)

@@ -64,19 +64,32 @@ def sequence_errors(est: StaticCameraEstimate, seq: SyntheticSequence) -> dict:
     }
 
 
-def evaluate_model(model: StaticCameraNet, seqs: Sequence[SyntheticSequence]) -> dict:
-    """Means (and medians, ``*_median``) over sequences of :func:`sequence_errors`; + seconds per sequence
-    and ``per_sequence``, the rows themselves."""
+def sequence_rows(model: StaticCameraNet, seqs: Sequence[SyntheticSequence]) -> tuple[list[dict], float]:
+    """:func:`sequence_errors` of every sequence, one shot through ``predict``; + seconds per sequence."""
     rows, t0 = [], time.time()
     for s in seqs:
         est = predict(model, s.keypoints_px, s.confidence, s.camera.width, s.camera.height)
         rows.append(sequence_errors(est, s))
+    return rows, (time.time() - t0) / len(rows)
+
+
+def summarise(rows: Sequence[dict], seconds_per_sequence: float) -> dict:
+    """Means (and medians, ``*_median``) over sequences of :func:`sequence_errors` rows; + their count and timing."""
     out = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
     out.update({f"{k}_median": float(np.median([r[k] for r in rows])) for k in rows[0] if k != "valid_fraction"})
     out["sequences"] = len(rows)
-    out["seconds_per_sequence"] = (time.time() - t0) / len(rows)
-    out["per_sequence"] = rows
+    out["seconds_per_sequence"] = seconds_per_sequence
     return out
+
+
+def evaluate_model(model: StaticCameraNet, seqs: Sequence[SyntheticSequence]) -> dict:
+    """:func:`summarise` of :func:`sequence_rows` (the training's validation)."""
+    return summarise(*sequence_rows(model, seqs))
+
+
+def _cell(key: str, value: float) -> str:
+    """A table cell: lengths [mm] to 0.1, angles [deg] to 0.01."""
+    return f"{value:.1f}" if key.endswith("mm") else f"{value:.2f}"
 
 
 def distance_table(rows: Sequence[dict], bins: Sequence[float] = DISTANCE_BINS_M) -> str:
@@ -86,8 +99,7 @@ def distance_table(rows: Sequence[dict], bins: Sequence[float] = DISTANCE_BINS_M
     for lo, hi in zip(bins[:-1], bins[1:]):
         sel = [r for r in rows if lo <= r["distance_m"] < hi]
         label = f"{lo:g}-{hi:g}" if math.isfinite(hi) else f">= {lo:g}"
-        cells = [f"{np.mean([r[k] for r in sel]):.1f}" if k.endswith("mm") else f"{np.mean([r[k] for r in sel]):.2f}"
-                 for k, _ in COLUMNS] if sel else ["–"] * len(COLUMNS)
+        cells = [_cell(k, np.mean([r[k] for r in sel])) for k, _ in COLUMNS] if sel else ["–"] * len(COLUMNS)
         lines.append(f"| {label} | {len(sel)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -98,8 +110,7 @@ def markdown_table(results: dict) -> str:
     lines = [head, "|" + "---|" * (len(COLUMNS) + 2)]
     for label, r in results.items():
         model, data = label.split(" @ ")
-        lines.append(f"| {model} | {data} | " + " | ".join(f"{r[k]:.1f}" if k.endswith("mm") else f"{r[k]:.2f}"
-                                                        for k, _ in COLUMNS) + " |")
+        lines.append(f"| {model} | {data} | " + " | ".join(_cell(k, r[k]) for k, _ in COLUMNS) + " |")
     lines.append("| target (table 4.3 / 4.2 level) | | " + " | ".join(
         (f"< {TARGETS[k]:g}" if k == "translation_mm" else f"<= {TARGETS[k]:g}") if k in TARGETS else ""
         for k, _ in COLUMNS) + " |")
@@ -141,7 +152,8 @@ def main(argv=None) -> int:
     results = {}
     for mname, m in models.items():
         for dname, seqs in data.items():
-            results[f"{mname} @ {dname}"] = evaluate_model(m, seqs)
+            rows, seconds = sequence_rows(m, seqs)
+            results[f"{mname} @ {dname}"] = summarise(rows, seconds) | {"per_sequence": rows}
     table = markdown_table(results)
     first = next(iter(results))  # the full model on the held-out subjects
     table += f"\n\nBy subject distance ({first.replace(' @ ', ', ')}):\n\n" + distance_table(results[first]["per_sequence"])

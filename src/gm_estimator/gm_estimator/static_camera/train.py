@@ -101,7 +101,6 @@ def validate(model: StaticCameraNet, seqs, packed) -> dict:
     """One-shot metrics (evaluate.evaluate_model) + the loss on the valid frames of the val sequences."""
     model.eval()
     m = evaluate_model(model, seqs)
-    m.pop("per_sequence")  # the history keeps the means
     preds, targs = [], []
     for p in packed:
         out = torch.as_tensor(raw_outputs(model, p.x.numpy(), p.aspect, p.detected.numpy()), dtype=torch.float32)
