@@ -85,3 +85,30 @@ def test_gm_run_lets_replayed_frames_wait_for_their_odometry(tiny_bag, tmp_path)
     assert est(build_graph(str(tiny_bag), str(tmp_path / "a"), "complete", "auto"))["delta_wait_s"] >= 10
     assert est(build_graph(str(tiny_bag), str(tmp_path / "b"), "complete", "auto", {"delta_wait_s": 1.5}))[
         "delta_wait_s"] == 1.5
+
+
+def _subscribers(spec, topic):
+    """Subscriptions to `topic` in a gm-run graph: the recorder's, the estimator's inputs, the player's pace."""
+    by_name = {n.name: n.params for n in spec.nodes}
+    n = int(topic in by_name["gm_recorder"]["topics"]) + int(topic in by_name["gm_player"].get("pace_topics", []))
+    est = by_name.get("gm_estimator")
+    if est is not None:
+        from gm_estimator.estimator.config import VARIANTS
+        inputs = {"/detections/keypoints2d", "/detections/pose3d"}
+        if VARIANTS[est["variant"]]["use_odometry"]:
+            inputs.add("/odometry/delta")
+        n += int(topic in inputs)
+    return n
+
+
+@pytest.mark.parametrize("variant", ["odometry", "cvae", "complete"])
+def test_gm_run_nodes_start_only_when_every_subscriber_of_their_output_listens(tiny_bag, tmp_path, variant):
+    """The odometry's deltas also pace the player: a wait that counted only the recorder and estimator let the
+    odometry start before the recorder matched, and OUT lost the first deltas (17 of 61 frames in one CI run)."""
+    from gm_eval.run import build_graph
+    spec = build_graph(str(tiny_bag), str(tmp_path / "out"), variant, "auto")
+    nodes = {n.name: n.params for n in spec.nodes}
+    assert nodes["gm_simulated_detector"]["wait_for_downstream"] == _subscribers(spec, "/detections/keypoints2d")
+    if "gm_odometry" in nodes:
+        assert nodes["gm_odometry"]["wait_for_downstream"] == _subscribers(spec, "/odometry/delta")
+    assert ("gm_odometry" in nodes) == (variant != "cvae")

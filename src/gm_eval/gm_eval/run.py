@@ -61,10 +61,11 @@ CAMERA_INFO_TOPIC = "/camera/camera_info"
 STATIC_CAMERA_TOLERANCE = (0.01, 0.5)
 """static_known: a bag camera that moves more than this (m, deg) from its first pose is reported as moving."""
 ESTIMATE_TOPIC = "/estimator/global"
+ODOMETRY_TOPIC = "/odometry/delta"
 OUTPUT_TOPICS = {
     "/detections/keypoints2d": "gm_msgs/msg/Keypoints2D",
     "/detections/pose3d": "gm_msgs/msg/LocalPose3D",
-    "/odometry/delta": "gm_msgs/msg/CameraDelta",
+    ODOMETRY_TOPIC: "gm_msgs/msg/CameraDelta",
 }
 ESTIMATOR_TOPICS = {
     ESTIMATE_TOPIC: "gm_msgs/msg/GlobalEstimate",
@@ -118,17 +119,20 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
     if uses_odometry:
         recorded["/odometry/focal"] = "gm_msgs/msg/FocalEstimate"
     if not uses_odometry:
-        recorded.pop("/odometry/delta")
+        recorded.pop(ODOMETRY_TOPIC)
         recorded.pop("/odometry/biased", None)
     recorder = NodeSpec("gm_recorder", "gm_eval.recorder", {
         "bag": out, "topics": list(recorded), "types": [f"{t}={m}" for t, m in recorded.items()]})
-    # Per-frame streams each go to the recorder and, where there is one, the estimator.
+    # Per-frame streams each go to the recorder and, where there is one, the estimator. The odometry's
+    # deltas also pace the player: its subscription counts too, or the odometry could start once the
+    # player and estimator matched and deltas sent before the recorder matched would be missing from OUT.
     listeners = 1 + int(uses_estimator)
     nodes = [recorder, with_downstream_wait(det, listeners)]
+    odometry = NodeSpec("gm_odometry", "gm_odometry.node", {"compressed_topic": IMAGE_TOPIC,
+                                                            "image_queue_depth": ODOMETRY_QUEUE_DEPTH})
     if uses_odometry:
-        nodes.append(with_downstream_wait(NodeSpec("gm_odometry", "gm_odometry.node", {
-            "compressed_topic": IMAGE_TOPIC, "image_queue_depth": ODOMETRY_QUEUE_DEPTH}), listeners))
-    pace = {"pace_topics": ["/odometry/delta"], "max_ahead": PACE_MAX_AHEAD}
+        nodes.append(odometry)
+    pace = {"pace_topics": [ODOMETRY_TOPIC], "max_ahead": PACE_MAX_AHEAD}
     if uses_estimator:
         from gm_estimator.estimator.config import EstimatorConfig
 
@@ -154,11 +158,12 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
         if ahead > ODOMETRY_QUEUE_DEPTH:
             raise RunError(f"window_frames + max(stride_frames, cold_focal_wait_frames) = {ahead - PACE_MARGIN} "
                            f"exceeds what gm-run queues ({ODOMETRY_QUEUE_DEPTH - PACE_MARGIN})")
-        pace = {"pace_topics": [ESTIMATE_TOPIC] + (["/odometry/delta"] if uses_odometry else []), "max_ahead": ahead}
+        pace = {"pace_topics": [ESTIMATE_TOPIC] + ([ODOMETRY_TOPIC] if uses_odometry else []), "max_ahead": ahead}
     player = NodeSpec("gm_player", "gm_eval.player", {
         "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": PLAYER_WAIT_S,
         "pace_stall_s": PACE_STALL_S, "pace_source": IMAGE_TOPIC, **pace})
     nodes.append(player)
+    with_downstream_wait(odometry, listeners + int(ODOMETRY_TOPIC in pace["pace_topics"]))
     return GraphSpec(nodes, exit_when=["gm_player"], stop_delay_s=3.0)
 
 
@@ -200,7 +205,7 @@ def _build_static_graph(bag: str, out: str, mode: str, detector: str, estimator_
         cfg = StaticModeConfig(**{k: v for k, v in estimator_params.items() if k in StaticModeConfig.__dataclass_fields__})
     except (TypeError, ValueError) as exc:
         raise RunError(f"estimator parameters: {exc}") from exc
-    recorded = {t: m for t, m in OUTPUT_TOPICS.items() if t != "/odometry/delta"}
+    recorded = {t: m for t, m in OUTPUT_TOPICS.items() if t != ODOMETRY_TOPIC}
     recorded[ESTIMATE_TOPIC] = ESTIMATOR_TOPICS[ESTIMATE_TOPIC]
     recorder = NodeSpec("gm_recorder", "gm_eval.recorder", {
         "bag": out, "topics": list(recorded), "types": [f"{t}={m}" for t, m in recorded.items()]})
@@ -352,7 +357,7 @@ def summarize(bag: str, out: str) -> dict:
     deltas, kps = [], []
     with BagReader(out) as r:
         for topic, _, msg in r.messages():
-            if topic == "/odometry/delta":
+            if topic == ODOMETRY_TOPIC:
                 deltas.append(msg)
             elif topic == "/detections/keypoints2d":
                 kps.append(msg)
