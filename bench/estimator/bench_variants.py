@@ -58,6 +58,9 @@ def score_odometry(bag: Path) -> dict:
     return {k: (None if not np.isfinite(v) else float(v)) for k, v in r.metric_values().items()}
 
 
+ODOMETRY_PREFIX = "odometry."
+
+
 def run_variant(out: Path, bag: Path, variant: str, sets: list[str], tag: str = "", weights: str | None = None) -> dict:
     """gm-estimate of one variant on one bag (cached in DIR/runs by bag, variant, tag and weights file name)."""
     est = out / "runs" / (f"{bag.name}.{variant}{tag}" + (f".{Path(weights).stem}" if weights else ""))
@@ -66,8 +69,8 @@ def run_variant(out: Path, bag: Path, variant: str, sets: list[str], tag: str = 
         subprocess.run(["rm", "-rf", str(est)])
         args = [str(BIN / "gm-estimate"), "--bag", str(bag), "--detections", str(bag.with_name(bag.name + ".run")),
                 "--out", str(est), "--variant", variant, "--json", str(js), "--no-progress"]
-        for s in sets:
-            args += ["--set", s]
+        for s in sets:  # odometry.PARAM=VALUE goes to the odometry (gm-estimate --odometry-set)
+            args += ["--odometry-set", s[len(ODOMETRY_PREFIX):]] if s.startswith(ODOMETRY_PREFIX) else ["--set", s]
         if weights:
             args += ["--weights", weights]
         log = out / "logs" / f"{est.name}.log"

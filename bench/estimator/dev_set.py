@@ -107,7 +107,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, help="folder for the dev bags, runs and results")
     ap.add_argument("--tag", default="", help="names this setting's runs and result files (required with --set)")
     ap.add_argument("--variant", default="complete")
-    ap.add_argument("--set", action="append", default=[], help="estimator override PARAM=VALUE")
+    ap.add_argument("--set", action="append", default=[], help="estimator override PARAM=VALUE; "
+                    "odometry.PARAM=VALUE overrides the odometry (gm-estimate --odometry-set)")
     ap.add_argument("--weights", default=None, help="cVAE weights (default: the shipped ones)")
     ap.add_argument("--split", choices=sorted(SPLITS), default="dev", help="dev (d1-d10) or heldout (h1-h10)")
     ap.add_argument("--bags", default="", help="subset, e.g. d1,d4 (default: all of the split)")

@@ -112,3 +112,15 @@ def test_gm_run_nodes_start_only_when_every_subscriber_of_their_output_listens(t
     if "gm_odometry" in nodes:
         assert nodes["gm_odometry"]["wait_for_downstream"] == _subscribers(spec, "/odometry/delta")
     assert ("gm_odometry" in nodes) == (variant != "cvae")
+
+
+def test_offline_estimator_refuses_an_unknown_or_bad_odometry_setting(tiny_bag, complete_run, tmp_path):
+    """gm-estimate --odometry-set takes the odometry's wide-rotation parameters (twelfth session) and nothing
+    else; a bad value is refused before any work, with one line naming it."""
+    run, _ = complete_run
+    for item, says in (("nfeatures=100", "not settable"), ("rotation_span=0", "rotation_span")):
+        r = subprocess.run([sys.executable, "-m", "gm_eval.offline", "--bag", str(tiny_bag), "--detections", str(run),
+                            "--out", str(tmp_path / item.split("=")[0]), "--odometry-set", item],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and says in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert not (tmp_path / item.split("=")[0]).exists()

@@ -79,11 +79,12 @@ def usable_focal(fe) -> bool:
 class OfflineOdometry:
     """VisualOdometry driven like the odometry node: unbiased per frame, biased re-runs on request."""
 
-    def __init__(self, adopt_focal: bool = True, self_calibrate: bool = True):
+    def __init__(self, adopt_focal: bool = True, self_calibrate: bool = True, params: dict | None = None):
+        """params: OdometryParams fields to override (e.g. rotation_span), as the node's parameters."""
         from gm_odometry.focal_tracker import STREAM_CACHE_FUNDAMENTALS, FocalTracker
         from gm_odometry.odometry import OdometryParams, VisualOdometry
 
-        self.vo = VisualOdometry(OdometryParams(cache_fundamentals=STREAM_CACHE_FUNDAMENTALS))
+        self.vo = VisualOdometry(OdometryParams(**{"cache_fundamentals": STREAM_CACHE_FUNDAMENTALS, **(params or {})}))
         self.focal = FocalTracker(self.vo) if self_calibrate else None
         self.adopt_focal = adopt_focal
         self.unbiased = []
@@ -110,9 +111,10 @@ class OfflineOdometry:
         return [_core_delta(d) for d in out]
 
 
-def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | None = None, progress: bool = True):
+def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | None = None, progress: bool = True,
+                 odometry_params: dict | None = None):
     """Run odometry + estimator over a bag. Returns (FrameEstimates, WindowReports, unbiased odometry Deltas,
-    detector name)."""
+    detector name). odometry_params: OdometryParams overrides (``--odometry-set``)."""
     import torch
     from gm_estimator.cvae.rollout import load_pretrained
     from gm_odometry.image_decode import decode_compressed
@@ -120,7 +122,7 @@ def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | Non
     torch.set_num_threads(1)
     frames, detector = load_detections(run)
     by_index = {f.frame_index: f for f in frames}
-    odo = OfflineOdometry() if config.use_odometry else None
+    odo = OfflineOdometry(params=odometry_params) if config.use_odometry else None
     out = []
     est = SlidingWindowEstimator(load_pretrained(weights, config.fixed_ground), config, odo.request if odo else None, out.append)
     with BagReader(bag) as r:
@@ -178,6 +180,28 @@ def _config(variant: str, sets) -> EstimatorConfig:
         raise OfflineError(str(exc)) from exc
 
 
+ODOMETRY_SETTABLE = ("rotation_span", "wide_weight", "max_disagreement_deg")
+"""OdometryParams fields ``--odometry-set`` may override (the odometry node's parameters of the same names)."""
+
+
+def _odometry_params(sets) -> dict:
+    from gm_odometry.odometry import OdometryParams
+
+    kw = {}
+    for item in sets or ():
+        k, eq, v = item.partition("=")
+        if not eq:
+            raise OfflineError(f"--odometry-set {item!r}: expected PARAM=VALUE")
+        if k not in ODOMETRY_SETTABLE:
+            raise OfflineError(f"--odometry-set {k}: not settable (one of {', '.join(ODOMETRY_SETTABLE)})")
+        kw[k] = yaml.safe_load(v)
+    try:
+        OdometryParams(**kw)
+    except (TypeError, ValueError) as exc:
+        raise OfflineError(f"--odometry-set: {exc}") from exc
+    return kw
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="gm-estimate", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -186,6 +210,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, help="output bag (must not exist)")
     ap.add_argument("--variant", default="complete", choices=tuple(VARIANTS))
     ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE", help="estimator parameter")
+    ap.add_argument("--odometry-set", action="append", default=[], metavar="PARAM=VALUE",
+                    help=f"odometry parameter, one of {', '.join(ODOMETRY_SETTABLE)} (e.g. rotation_span=8)")
     ap.add_argument("--weights", help="cVAE weights (default: shipped)")
     ap.add_argument("--json", help="write a summary (and scores, with ground truth) here")
     ap.add_argument("--no-progress", action="store_true")
@@ -194,9 +220,10 @@ def main(argv=None) -> int:
         if Path(args.out).exists():
             raise OfflineError(f"{args.out}: exists already")
         cfg = _config(args.variant, args.set)
+        odometry_params = _odometry_params(args.odometry_set)
         t0 = time.perf_counter()
         est, reports, deltas, detector = estimate_bag(args.bag, args.detections, cfg, args.weights,
-                                                      not args.no_progress)
+                                                      not args.no_progress, odometry_params)
         wall = time.perf_counter() - t0
         write_estimates(args.out, est, deltas, args.variant, detector)
         summary = {"bag": args.bag, "variant": args.variant, "frames": len(est), "windows": len(reports),

@@ -46,6 +46,7 @@ from .image_decode import ImageDecodeError, decode_compressed, decode_image
 from .model_selection import SelectionParams
 from .focal_tracker import STREAM_CACHE_FUNDAMENTALS, FocalTracker
 from .odometry import Delta, OdometryParams, VisualOdometry, answer_bias_target
+from .wide_rotation import DEFAULT_MAX_DISAGREEMENT_DEG, DEFAULT_ROTATION_SPAN, DEFAULT_WIDE_WEIGHT
 
 #: Bound of the index <-> stamp map (frames).
 _STAMP_MAP_SIZE = 2000
@@ -144,6 +145,13 @@ class OdometryNode(Node):
         dp("focal_span", 8, _int(2, 100, "frames between the frames of a self-calibration pair"))
         dp("focal_topic", "/odometry/focal", _str("gm_msgs/FocalEstimate output"))
         dp("cache_pairs", 300, _int(2, 100000, "match records kept for biased re-runs (LRU)"))
+        dp("rotation_span", DEFAULT_ROTATION_SPAN, _int(1, 100, "a delta's rotation also comes from the pair of "
+                                                          "frames this many frames apart (more parallax: no "
+                                                          "homography pitch drift; 1 = consecutive pairs only)"))
+        dp("wide_weight", DEFAULT_WIDE_WEIGHT, _float(0.0, 1.0, "weight of the wide pair's orientation against the "
+                                                      "consecutive pair's"))
+        dp("max_disagreement_deg", DEFAULT_MAX_DISAGREEMENT_DEG, _float(0.01, 180.0, "a wide rotation further than "
+                                                                        "this from the pair's own is not taken"))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
 
         topics = {n: g(n) for n in ("image_topic", "compressed_topic", "delta_topic", "bias_topic", "biased_topic",
@@ -168,7 +176,8 @@ class OdometryNode(Node):
             selection=SelectionParams(min_matches=g("min_matches"), min_inliers=g("min_inliers"),
                                       static_shift_px=g("static_shift_px"), gric_margin=g("gric_margin")),
             vfov_deg=g("vfov_deg"), cache_pairs=g("cache_pairs"), cache_frames=g("cache_pairs") + 1,
-            cache_fundamentals=STREAM_CACHE_FUNDAMENTALS)
+            cache_fundamentals=STREAM_CACHE_FUNDAMENTALS, rotation_span=g("rotation_span"),
+            wide_weight=g("wide_weight"), max_disagreement_deg=g("max_disagreement_deg"))
         self.vo = VisualOdometry(params)
         self._adopt_focal = bool(g("adopt_estimator_focal"))
         self._count = 0

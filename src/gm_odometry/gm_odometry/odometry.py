@@ -29,6 +29,8 @@ from gm_estimator.geometry import focal_from_vfov  # noqa: F401 (re-exported for
 from .self_calibration import FocalEstimate, SelfCalibParams, design_conditioning
 from .self_calibration import estimate_focal as _focal_from_fundamentals
 from .self_calibration import estimate_focal_rotating as _focal_from_homographies
+from .wide_rotation import (DEFAULT_MAX_DISAGREEMENT_DEG, DEFAULT_ROTATION_SPAN, DEFAULT_WIDE_WEIGHT,
+                            blend_orientations, delta_from_orientations, rotation_angle_deg)
 
 #: Default initial vertical field of view when the focal is unknown (DESIGN/brief: 70 deg).
 DEFAULT_VFOV_DEG = 70.0
@@ -62,6 +64,8 @@ class Delta:
     median_shift_px: median displacement of the inlier matches (all matches for static); score: d_RANSAC of the
     chosen hypothesis (MSAC outlier equivalents + b * d_cVAE, lower is better); focal_px: focal used for E and
     R-from-H; stamp_a / stamp_b: opaque stamps as passed to process(). d_rep / d_cvae: the two parts of score.
+    rotation_span: frames between the frames of the wider pair blended into R through the chained orientations
+    (wide_rotation.py; 1: R is this pair's own). t is always this pair's own.
     """
 
     frame_index_a: int
@@ -84,6 +88,7 @@ class Delta:
     bias_weight: float = 0.0
     d_rep: float = float("nan")
     d_cvae: float = float("nan")
+    rotation_span: int = 1
 
     @property
     def model_name(self) -> str:
@@ -95,7 +100,10 @@ class OdometryParams:
     """features / ransac / selection: sub-parameters. vfov_deg: initial focal guess as vertical FoV, used until
     set_focal() (or focal_px here) is given. cache_frames: features kept (LRU); cache_pairs: match records;
     cache_fundamentals: F of fundamental pairs kept for focal_estimate(), and as many H of homography pairs for
-    focal_estimate_rotating() (LRU, independent of release())."""
+    focal_estimate_rotating() (LRU, independent of release()). rotation_span: a pair's rotation comes from the
+    pair (the frame processed rotation_span frames earlier, this frame) when that one is valid (1: from the pair
+    itself; wide_rotation.py says why); max_disagreement_deg: a wide rotation further than this from the pair's
+    own is not taken."""
 
     features: FeatureParams = field(default_factory=FeatureParams)
     ransac: RansacParams = field(default_factory=RansacParams)
@@ -105,6 +113,18 @@ class OdometryParams:
     cache_frames: int = DEFAULT_CACHE_PAIRS + 1
     cache_pairs: int = DEFAULT_CACHE_PAIRS
     cache_fundamentals: int = DEFAULT_CACHE_FUNDAMENTALS
+    rotation_span: int = DEFAULT_ROTATION_SPAN
+    max_disagreement_deg: float = DEFAULT_MAX_DISAGREEMENT_DEG
+    wide_weight: float = DEFAULT_WIDE_WEIGHT
+
+    def __post_init__(self):
+        if not 1 <= int(self.rotation_span) < int(self.cache_frames):
+            raise ValueError(f"rotation_span must be in [1, cache_frames - 1 = {int(self.cache_frames) - 1}], "
+                             f"got {self.rotation_span}")
+        if not 0.0 <= self.wide_weight <= 1.0:
+            raise ValueError(f"wide_weight must be in [0, 1], got {self.wide_weight}")
+        if not self.max_disagreement_deg > 0:
+            raise ValueError(f"max_disagreement_deg must be > 0, got {self.max_disagreement_deg}")
 
 
 @dataclass
@@ -137,8 +157,16 @@ class VisualOdometry:
         #: (a, b) -> (H (3, 3), inliers, nan, image size) of every pair classified homography (rotating-camera
         #: self-calibration input).
         self._homographies = LRUCache(self.params.cache_fundamentals)
-        #: last per-frame timings in seconds: detect, match, ransac (model selection incl. both RANSACs).
+        #: last per-frame timings in seconds: detect, match, ransac (model selection incl. both RANSACs), wide
+        #: (matching and classifying the wide-baseline pair).
         self.last_timing: Dict[str, float] = {}
+        #: index -> (3, 3) chained orientation A_i of camera i (p_i = A_i p_0, wide_rotation.py); the gauge is
+        #: the first frame after a (re)start of the stream.
+        self._orientation = LRUCache(self.params.cache_frames)
+        #: processed frame indices, newest last (at most rotation_span): the wide pair's earlier frame.
+        self._recent: List[int] = []
+        #: (earlier, later) -> _PairRecord of the wide-baseline pairs, for biased re-runs.
+        self._wide_pairs = LRUCache(self.params.cache_pairs)
 
     # ----------------------------------------------------------------------------------------------- focal
     @property
@@ -170,6 +198,7 @@ class VisualOdometry:
         if self._image_size != size:
             if self._image_size is not None:
                 self._last = None  # resolution change: do not match across it
+                self._recent = []
             self._image_size = size
         if self._focal is None:
             self._focal = focal_from_vfov(self.params.vfov_deg, size[1])
@@ -178,13 +207,65 @@ class VisualOdometry:
         t1 = time.perf_counter()
         self._frames.put(frame_index, (feats, stamp))
         prev, self._last = self._last, frame_index
-        self.last_timing = {"detect": t1 - t0, "match": 0.0, "ransac": 0.0}
+        self.last_timing = {"detect": t1 - t0, "match": 0.0, "ransac": 0.0, "wide": 0.0}
         if prev is None or prev == frame_index:
+            if prev is None:  # a (re)start: the orientation gauge is this frame
+                self._orientation.put(frame_index, np.eye(3))
+                self._recent = [frame_index]
             return None
         fa, stamp_a = self._frames.get(prev)
         delta, rec = self._pair(prev, frame_index, fa, feats, stamp_a, stamp)
+        t2 = time.perf_counter()
+        span = self.params.rotation_span
+        partner = self._recent[-span] if len(self._recent) >= span else self._recent[0]
+        R_wide = None
+        if span > 1 and partner != prev:
+            wide = self._wide_record(partner, frame_index)
+            R_wide = _rotation_of(wide.cls.model, wide.cls.result) if wide is not None else None
+        self.last_timing["wide"] = time.perf_counter() - t2
+        A = self._orient(delta, self._orientation.get(prev), self._orientation.get(partner), R_wide,
+                         len(self._recent) - self._recent.index(partner))
+        self._orientation.put(frame_index, A)
+        self._recent = (self._recent + [frame_index])[-span:]
         self._counts[delta.model_name] += 1
         return delta
+
+    def _wide_record(self, a: int, b: int) -> Optional[_PairRecord]:
+        """The (cached, else matched and classified, unbiased) record of the wide pair (a, b); None when a
+        frame's features are no longer cached. Not kept for the focal self-calibration (match_pair keeps the
+        pairs asked for, at the spans asked for)."""
+        rec = self._wide_pairs.get((a, b))
+        if rec is not None:
+            return rec
+        fa, fb = self._frames.get(a), self._frames.get(b)
+        if fa is None or fb is None or fa[0].image_size != fb[0].image_size:
+            return None
+        m, cls = self._match_and_classify(a, b, fa[0], fb[0])
+        rec = _PairRecord(m, cls, fa[1], fb[1])
+        self._wide_pairs.put((a, b), rec)
+        return rec
+
+    def _orient(self, d: Delta, A_prev: Optional[np.ndarray], A_partner: Optional[np.ndarray],
+                R_wide: Optional[np.ndarray], span: int) -> np.ndarray:
+        """Blend the wide pair's rotation into ``d`` (in place) where both are valid and agree, and return the
+        orientation of d's later camera (wide_rotation.py). A_prev / A_partner: orientations of d's earlier
+        frame and of the wide pair's earlier frame (None: unknown); R_wide: the wide pair's R_{b <- partner}
+        (None: no usable wide pair); span: frames between the wide pair's frames."""
+        rotates = d.valid and d.model in (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY)
+        if A_prev is None:  # no chain to continue (cannot happen for the latest frame): restart the gauge
+            return np.eye(3)
+        if R_wide is not None and A_partner is not None:
+            A_wide = R_wide @ A_partner
+            if not d.valid:  # the pair itself failed: the wide pair still places this camera
+                return A_wide
+            if rotates and rotation_angle_deg(delta_from_orientations(A_wide, A_prev), d.R) <= \
+                    self.params.max_disagreement_deg:
+                A = blend_orientations(d.R @ A_prev, A_wide, self.params.wide_weight)
+                # t stays the pair's own: re-fitted to the new R it was worse (README, twelfth session)
+                d.R, d.rotation_span = delta_from_orientations(A, A_prev), int(span)
+                return A
+        # static pairs stay static; invalid ones without a wide pair add no rotation (as a chained path does)
+        return (d.R if rotates else np.eye(3)) @ A_prev
 
     def _pair(self, a: int, b: int, fa: Features, fb: Features, stamp_a, stamp_b):
         import time
@@ -199,6 +280,12 @@ class VisualOdometry:
         self._pairs.put((a, b), rec)
         self._keep_for_focal(a, b, cls, m)
         return self._delta(a, b, rec, cls.result, self._focal), rec
+
+    def _match_and_classify(self, a: int, b: int, fa: Features, fb: Features) -> tuple:
+        """Match and classify (unbiased) the pair (a, b): (Matches, PairClassification)."""
+        m = self._extractor.match(fa, fb)
+        return m, classify_pair(m.pts_a, m.pts_b, self._C(), self.params.ransac, self.params.selection,
+                                _pair_seed(a, b))
 
     def _delta(self, a: int, b: int, rec: _PairRecord, res: Optional[RansacResult], focal: float,
                bias: float = 0.0, target: Optional[PoseTarget] = None) -> Delta:
@@ -240,6 +327,10 @@ class VisualOdometry:
         if poses.shape != (len(idx), 4, 4):
             raise ValueError(f"camera_poses_world must be ({len(idx)}, 4, 4), got {poses.shape}")
         focal = float(focal_px) if focal_px is not None else self._focal
+        span = self.params.rotation_span
+        # Orientations chained inside the window (gauge: its first frame); the wide pair of the k-th frame is
+        # (frame k - span, frame k) of the window, clipped at the window's first frame.
+        orientation: Dict[int, np.ndarray] = {idx[0]: np.eye(3)} if idx else {}
         out: List[Delta] = []
         for k in range(len(idx) - 1):
             a, b = idx[k], idx[k + 1]
@@ -254,16 +345,30 @@ class VisualOdometry:
                                      window_id=window_id, iteration=iteration, bias_weight=float(bias_weight)))
                     continue
                 _, rec = self._pair(a, b, fa[0], fb[0], fa[1], fb[1])
-            res = None
-            if rec.cls.model in (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY):
-                kind = MODEL_F if rec.cls.model == MODEL_FUNDAMENTAL else MODEL_H
-                res = run_ransac(kind, rec.matches.pts_a, rec.matches.pts_b, self._C(focal), self.params.ransac,
-                                 model_seed(self.params.ransac.seed, kind, _pair_seed(a, b)), target,
-                                 float(bias_weight))
+            res = self._biased(rec, a, b, focal, target, bias_weight)
             d = self._delta(a, b, rec, res, focal, float(bias_weight), target)
             d.window_id, d.iteration = int(window_id), int(iteration)
+            j = max(0, k + 1 - span)
+            R_wide = None
+            if span > 1 and j < k:
+                wide = self._wide_record(idx[j], b)
+                if wide is not None:
+                    R_w, t_w = delta_from_poses(poses[j], poses[k + 1])
+                    R_wide = _rotation_of(wide.cls.model, self._biased(wide, idx[j], b, focal, PoseTarget(R_w, t_w),
+                                                                       bias_weight))
+            if a in orientation:
+                orientation[b] = self._orient(d, orientation[a], orientation.get(idx[j]), R_wide, k + 1 - j)
             out.append(d)
         return out
+
+    def _biased(self, rec: _PairRecord, a: int, b: int, focal: float, target: PoseTarget,
+                bias_weight: float) -> Optional[RansacResult]:
+        """The biased RANSAC (eq. 5.23) of a cached pair in its unbiased model; None for static / invalid."""
+        if rec.cls.model not in (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY):
+            return None
+        kind = MODEL_F if rec.cls.model == MODEL_FUNDAMENTAL else MODEL_H
+        return run_ransac(kind, rec.matches.pts_a, rec.matches.pts_b, self._C(focal), self.params.ransac,
+                          model_seed(self.params.ransac.seed, kind, _pair_seed(a, b)), target, float(bias_weight))
 
     # ------------------------------------------------------------------------------- focal self-calibration
     def _keep_for_focal(self, a: int, b: int, cls: PairClassification, m: Matches) -> None:
@@ -292,9 +397,8 @@ class VisualOdometry:
             return None
         if fa[0].image_size != fb[0].image_size:
             return None
-        m = self._extractor.match(fa[0], fb[0])
-        cls = classify_pair(m.pts_a, m.pts_b, self._C(), self.params.ransac, self.params.selection,
-                            _pair_seed(a, b))
+        wide = self._wide_pairs.get((a, b))  # the wide pair of process(): matched and classified already
+        m, cls = (wide.matches, wide.cls) if wide is not None else self._match_and_classify(a, b, fa[0], fb[0])
         self._keep_for_focal(a, b, cls, m)
         return cls
 
@@ -351,9 +455,10 @@ class VisualOdometry:
         """Forget matches of pairs inside frame_indices and those frames' features (a window became final).
         The latest processed frame's features are kept, the next frame is matched against them."""
         s = {int(i) for i in frame_indices}
-        for key in self._pairs.keys():
-            if key[0] in s and key[1] in s:
-                self._pairs.pop(key)
+        for cache in (self._pairs, self._wide_pairs):
+            for key in cache.keys():
+                if key[0] in s and key[1] in s:
+                    cache.pop(key)
         for i in s:
             if i != self._last:
                 self._frames.pop(i)
@@ -364,9 +469,9 @@ class VisualOdometry:
         frames were released."""
         old = {i for key in list(self._pairs.keys()) for i in key if i < int(frame_index)}
         old |= {i for i in list(self._frames.keys()) if i < int(frame_index)}
-        pairs = [k for k in list(self._pairs.keys()) if k[0] < int(frame_index)]
-        for k in pairs:
-            self._pairs.pop(k)
+        for cache in (self._pairs, self._wide_pairs):
+            for k in [k for k in cache.keys() if k[0] < int(frame_index)]:
+                cache.pop(k)
         for i in old:
             if i != self._last:
                 self._frames.pop(i)
@@ -380,6 +485,15 @@ class VisualOdometry:
         total = sum(self._counts.values())
         return {"pairs": total, **self._counts,
                 "fractions": {k: (v / total if total else 0.0) for k, v in self._counts.items()}}
+
+
+def _rotation_of(model: int, res: Optional[RansacResult]) -> Optional[np.ndarray]:
+    """R_ba of a classified pair: its RANSAC's for F / H, the identity for static, None for invalid."""
+    if model == MODEL_STATIC:
+        return np.eye(3)
+    if model in (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY) and res is not None:
+        return np.asarray(res.R)
+    return None
 
 
 def _self_calibration_inputs(pairs: List[tuple]):

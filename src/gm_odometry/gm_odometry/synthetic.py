@@ -13,6 +13,8 @@ from typing import List, Tuple
 import cv2
 import numpy as np
 
+from .wide_rotation import rotation_angle_deg  # noqa: F401 (re-exported for the tests)
+
 #: Default portrait image size (width, height), as the project's videos.
 IMAGE_SIZE = (540, 960)
 
@@ -152,12 +154,6 @@ def translation_sequence(n: int, f_px: float, step=(0.06, -0.01, 0.04), yaw_deg:
         imgs.append(np.clip(im, 0, 255).astype(np.uint8))
         poses.append(T)
     return imgs, np.array(poses)
-
-
-def rotation_angle_deg(R1: np.ndarray, R2: np.ndarray) -> float:
-    """Geodesic angle between two rotations in degrees."""
-    c = (np.trace(R1.T @ R2) - 1.0) / 2.0
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> float:

@@ -55,6 +55,7 @@ class EstimatorConfig:
     w_guess: float = 10.0
     w_support: float = 0.3  # 1.0 flattened real steps once the camera no longer sank (camera-level term)
     w_static_camera: float = 1e4
+    w_odometry_orientation: float = 0.0
     w_rotation_only_camera: float = 0.0
     rotation_only_min_fraction: float = 0.95
     w_camera_level: float = 100.0  # dev d1-d10 (with w_support 0.3): subject 81.1 -> 75.6 mm, camera 49.4 -> 42.8
@@ -164,6 +165,9 @@ DESCRIPTIONS: dict[str, str] = {
                               "parallax (rotation_only_min_fraction of the pairs homographies; variants with odometry)",
     "rotation_only_min_fraction": "share of a window's valid odometry pairs that must be homographies for the "
                                   "rotation-only camera prior (0-1)",
+    "w_odometry_orientation": "weight of the camera's orientation relative to the window's first frame against "
+                              "odometry's chained rotations, per squared Frobenius norm, in every pass (the "
+                              "per-pair bias leaves slow pitch drift nearly free; variants with odometry); 0 = off",
     "w_static_camera": "weight of the camera staying put over pairs odometry found static, per m^2 (variants with odometry)",
     "support_lag_frames": "lag of the support-height and camera-height differences, frames (about one step at 30 Hz)",
     "support_robust_m": "Geman-McClure scale of the support-height difference, m (steps well above it are free)",

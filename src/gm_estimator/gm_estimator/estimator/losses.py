@@ -184,6 +184,24 @@ def odometry_bias_loss(R_wc: torch.Tensor, centre: torch.Tensor, odo_R: torch.Te
     return (s_rt * dr * rv + dt * tk).sum() / rv.sum()
 
 
+def odometry_orientation_loss(R_wc: torch.Tensor, reference: torch.Tensor, chained: torch.Tensor,
+                              mask: torch.Tensor) -> torch.Tensor:
+    """Camera orientations against odometry's chained rotations: mean over the masked frames k of the
+    squared Frobenius distance between the estimate's R_{k <- ref_k} =
+    R_wc[k]^T R_wc[ref_k] and odometry's product of deltas from frame ref_k to k (``chained``).
+
+    The per-pair bias (odometry_bias_loss) costs a slow drift of 0.05 deg/frame almost nothing per pair,
+    and such a drift of the pitch lifts a person on flat ground (README, eleventh session); chained over a
+    window, the odometry's wide-baseline rotations (gm_odometry.wide_rotation) hold it. R_wc (T, 3, 3);
+    reference (T,) long: first frame of k's unbroken odometry chain; chained (T, 3, 3); mask (T,) bool
+    (frames after their chain's first). Dimensionless; 0 without masked frames."""
+    m = mask.float()
+    if m.sum() == 0:
+        return R_wc.new_zeros(())
+    R_rel = R_wc.transpose(-1, -2) @ R_wc[reference]
+    return ((R_rel - chained).square().sum((-1, -2)) * m).sum() / m.sum()
+
+
 def static_camera_loss(R_wc: torch.Tensor, centre: torch.Tensor, static: torch.Tensor) -> torch.Tensor:
     """Pairs odometry found static (no image motion of the background) keep the camera where it was:
     squared centre step (m^2) plus squared rotation change (Frobenius) per static pair, mean over the

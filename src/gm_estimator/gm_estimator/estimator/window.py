@@ -93,6 +93,22 @@ class WindowOdometry:
     def num_valid(self) -> int:
         return int(self.rot_valid.sum())
 
+    def chained_orientations(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Odometry's rotations chained along the window: reference (T,) long (the first frame of frame k's
+        unbroken run of valid pairs), chained (T, 3, 3) R_{k <- reference_k} = product of the deltas, and the
+        mask (T,) of frames after their run's first. An invalid pair starts a new run. Cached."""
+        if getattr(self, "_chained", None) is None:
+            n = self.rotation.shape[0]
+            ref = torch.zeros(n + 1, dtype=torch.long)
+            A = torch.eye(3).repeat(n + 1, 1, 1)
+            for k in range(n):
+                if bool(self.rot_valid[k]):
+                    ref[k + 1], A[k + 1] = ref[k], self.rotation[k] @ A[k]
+                else:
+                    ref[k + 1] = k + 1
+            self._chained = (ref, A, ref != torch.arange(n + 1))
+        return self._chained
+
     def rotation_only_fraction(self) -> float:
         """Share of the valid pairs that only a homography explained (0 without valid pairs)."""
         n = self.num_valid
@@ -365,6 +381,9 @@ class WindowOptimizer:
                 and odometry.rotation_only_fraction() >= cfg.rotation_only_min_fraction):
             terms["rotation_only_camera"] = L.camera_speed_loss(s.centre)
             w["rotation_only_camera"] = cfg.w_rotation_only_camera
+        if cfg.use_odometry and odometry is not None and cfg.w_odometry_orientation > 0 and odometry.num_valid:
+            terms["odometry_orientation"] = L.odometry_orientation_loss(R_wc, *odometry.chained_orientations())
+            w["odometry_orientation"] = cfg.w_odometry_orientation
         if cfg.use_odometry and odometry is not None and cfg.w_static_camera > 0 and bool(odometry.static.any()):
             terms["static_camera"] = L.static_camera_loss(R_wc, s.centre, odometry.static)
             w["static_camera"] = cfg.w_static_camera
