@@ -100,10 +100,10 @@ class OdometryParams:
     """features / ransac / selection: sub-parameters. vfov_deg: initial focal guess as vertical FoV, used until
     set_focal() (or focal_px here) is given. cache_frames: features kept (LRU); cache_pairs: match records;
     cache_fundamentals: F of fundamental pairs kept for focal_estimate(), and as many H of homography pairs for
-    focal_estimate_rotating() (LRU, independent of release()). rotation_span: a pair's rotation comes from the
-    pair (the frame processed rotation_span frames earlier, this frame) when that one is valid (1: from the pair
-    itself; wide_rotation.py says why); max_disagreement_deg: a wide rotation further than this from the pair's
-    own is not taken."""
+    focal_estimate_rotating() (LRU, independent of release()). rotation_span: a pair's rotation is blended (weight
+    wide_weight) with that of the pair (the frame processed rotation_span frames earlier, this frame) where that
+    one is valid (1: the pair's own only, the default; wide_rotation.py says why and what was measured);
+    max_disagreement_deg: a wide rotation further than this from the pair's own is not taken."""
 
     features: FeatureParams = field(default_factory=FeatureParams)
     ransac: RansacParams = field(default_factory=RansacParams)
