@@ -4,8 +4,8 @@ Why: at 30 fps consecutive frames of a walking carrier differ by about a pixel o
 pairs of a translating camera are explained by a homography, whose rotation absorbs the translation
 (-0.44 deg/frame of pitch on a followed walker, 0.56 deg median error), and even fundamental pairs are
 noisy (0.05 deg/frame). The pair (b - k, b), k = 8 frames apart, sees eight times the parallax: nearly
-every such pair is fundamental, with 0.006 deg/frame median and mean error on the same bag
-(bench/odometry/rotation_drift.py, README *Twelfth session*). So the odometry keeps a chained orientation
+every such pair is fundamental, with 0.006 deg/frame median and mean error on the same bag (d4, at the true
+focal; a throw-away script over ``VisualOdometry.match_pair``, README *Twelfth session*). So the odometry keeps a chained orientation
 per frame and takes the consecutive delta's rotation from the wide pair:
 
     A_b = R_{b <- b-k} A_{b-k}        (A_i: rotation of camera i w.r.t. the stream's first camera, p_i = A_i p_0)
@@ -18,6 +18,7 @@ since a small rotation change moves the direction of a short baseline a lot.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 #: Default frames between the two frames of the wide pair (1: consecutive pairs only, off). Off by default:
@@ -44,28 +45,11 @@ def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(sin, (np.trace(D) - 1.0) / 2.0)))
 
 
-def rotation_log(R: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation -> (3,) rotation vector (axis * angle, rad); angles below pi."""
-    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    angle = float(np.arccos(c))
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-    s = np.sin(angle)
-    return w * (angle / s) if s > 1e-9 else w
-
-
-def rotation_exp(v: np.ndarray) -> np.ndarray:
-    """(3,) rotation vector (rad) -> (3, 3) rotation (Rodrigues)."""
-    angle = float(np.linalg.norm(v))
-    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    if angle < 1e-12:
-        return np.eye(3) + K
-    K = K / angle
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
-
-
 def blend_orientations(A_0: np.ndarray, A_1: np.ndarray, weight_1: float) -> np.ndarray:
     """The rotation ``weight_1`` of the way from A_0 to A_1 on the geodesic (slerp); (3, 3) each."""
-    return rotation_exp(weight_1 * rotation_log(A_1 @ A_0.T)) @ A_0
+    v, _ = cv2.Rodrigues(np.asarray(A_1 @ A_0.T, dtype=np.float64))
+    R, _ = cv2.Rodrigues(weight_1 * v)
+    return R @ A_0
 
 
 def delta_from_orientations(A_b: np.ndarray, A_prev: np.ndarray) -> np.ndarray:

@@ -53,6 +53,7 @@ class WindowOdometry:
     trans_known: torch.Tensor
     static: torch.Tensor
     rotation_only: torch.Tensor
+    _chained: Optional[tuple] = field(default=None, init=False, repr=False, compare=False)
 
     @classmethod
     def from_deltas(cls, frame_indices: Sequence[int], deltas: Sequence[OdometryDelta]) -> "WindowOdometry":
@@ -97,7 +98,7 @@ class WindowOdometry:
         """Odometry's rotations chained along the window: reference (T,) long (the first frame of frame k's
         unbroken run of valid pairs), chained (T, 3, 3) R_{k <- reference_k} = product of the deltas, and the
         mask (T,) of frames after their run's first. An invalid pair starts a new run. Cached."""
-        if getattr(self, "_chained", None) is None:
+        if self._chained is None:
             n = self.rotation.shape[0]
             ref = torch.zeros(n + 1, dtype=torch.long)
             A = torch.eye(3).repeat(n + 1, 1, 1)
