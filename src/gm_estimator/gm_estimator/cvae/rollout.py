@@ -16,6 +16,7 @@ import torch
 
 from ..body import egocentric as ego
 from ..body.skeleton import SkeletonModel
+from .fused_chain import fused_decoder_chain
 from .model import MotionCVAE, gaussian_nll
 
 WEIGHTS_DIR = Path(__file__).with_name("weights")
@@ -65,7 +66,17 @@ def _check_ground(model: MotionCVAE, fixed_ground: bool) -> None:
 
 def _chain(model: MotionCVAE, x0: torch.Tensor, z: Optional[torch.Tensor], steps: int,
            eps: Optional[torch.Tensor] = None):
-    """Decoder chain. Either z (B, T, D) is given, or z_t = mu_p + sigma_p * eps_t is drawn from the prior."""
+    """Decoder chain. Either z (B, T, D) is given, or z_t = mu_p + sigma_p * eps_t is drawn from the prior.
+
+    Given latents and a frozen decoder (the estimator's case), the chain runs as one fused autograd node
+    (``fused_chain``, the same values up to float rounding); otherwise step by step through autograd."""
+    if z is not None and not any(p.requires_grad for p in model.decoder.parameters()):
+        feats, cl, pl = fused_decoder_chain(model, x0, z)
+        c0, s0 = model.state_head(x0)
+        mu_p, logvar_p = model.prior(feats[:, :-1])
+        contact = torch.sigmoid(torch.cat([c0[:, None], cl], 1))
+        plane = torch.sigmoid(torch.cat([s0[:, None], pl], 1))
+        return feats, contact, plane, gaussian_nll(z, mu_p, logvar_p), z
     xs, cl, pl, nll, zs = [x0], [], [], [], []
     x = x0
     for t in range(steps):

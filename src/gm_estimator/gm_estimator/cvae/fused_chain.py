@@ -1,0 +1,203 @@
+"""The decoder chain x_t = d(x_{t-1}, z_t), t = 1..T, as one autograd node with a hand-written backward.
+
+This is the estimator's inner loop: every Adam step decodes a window's whole chain and back-propagates
+through it. Through autograd a 44-step chain is ~2600 graph nodes at batch 1, and the engine's per-node
+overhead, not the arithmetic, dominated (53 ms of a 69 ms step on the 2-core machine, twelfth session).
+Here the forward runs without building a graph and the backward is an explicit reverse loop over the
+saved activations. Only the gradients with respect to the inputs (x_0 and z) are computed; the decoder's
+weights must be frozen (the estimator freezes them). Training keeps the plain autograd path
+(``MotionCVAE.decode``), because it needs weight gradients.
+
+The arithmetic is the decoder's own, re-associated:
+* the latent's share of every layer, W_z z_t + b, is one batched matmul over all steps before the loop;
+* the 6D rotations' Gram-Schmidt (``orthonormalize_features``) is differentiated through its 6 x 6
+  Jacobian per rotation, computed batched over all steps after the forward loop.
+So values agree with ``MotionCVAE.decode`` chained step by step up to float rounding (tested).
+Shapes: x0 (B, F), z (B, T, D) -> features (B, T+1, F) (frame 0 = x0), contact logits (B, T, 2),
+step-plane logit (B, T).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as Fn
+
+from ..body.rotations import _EPS as GRAM_SCHMIDT_EPS
+from .model import NUM_CONTACTS, ROT_SPAN, MotionCVAE
+
+
+@dataclass(frozen=True)
+class PackedDecoder:
+    """The decoder's frozen weights, split into state and latent parts, and its normalisation.
+
+    ``state_w[k]`` (out_k, in_k) multiplies layer k's state input (normalised x_{t-1} for k = 0, the previous hidden
+    activation after); ``latent_w[k]`` (out_k, D) and ``bias[k]`` (out_k) the latent. The last layer is the
+    output: F residual values, then the contact and step-plane logits.
+    """
+
+    state_w: tuple[torch.Tensor, ...]
+    state_w_t: tuple[torch.Tensor, ...]  # the same, transposed and contiguous (the forward's addmm)
+    latent_w: tuple[torch.Tensor, ...]
+    bias: tuple[torch.Tensor, ...]
+    feat_mean: torch.Tensor  # (F,) the input normalisation, as in MotionCVAE.normalize
+    feat_std: torch.Tensor
+    delta_mean: torch.Tensor  # (F,) the residual's scale: x_t = x_{t-1} + delta_mean + delta_std * out[:F]
+    delta_std: torch.Tensor
+    feature_size: int
+
+
+def _param_key(model: MotionCVAE) -> tuple:
+    tensors = list(model.decoder.parameters()) + [model.feat_mean, model.feat_std, model.delta_mean,
+                                                  model.delta_std]
+    return tuple((t.data_ptr(), t._version, t.dtype, str(t.device)) for t in tensors)
+
+
+def pack_decoder(model: MotionCVAE) -> PackedDecoder:
+    """Split the decoder's weights (cached on the model until a weight or buffer changes)."""
+    key = _param_key(model)
+    cached = getattr(model, "_packed_decoder", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    dec, F = model.decoder, model.config.feature_size
+    with torch.no_grad():
+        layers = [dec.inp, *dec.hidden, dec.out]
+        state_w, latent_w, bias = [], [], []
+        for k, lin in enumerate(layers):
+            n_state = F if k == 0 else lin.in_features - model.config.latent
+            w, b = lin.weight.detach().clone(), lin.bias.detach().clone()
+            ws, wz = w[:, :n_state], w[:, n_state:]
+            state_w.append(ws.contiguous())
+            latent_w.append(wz.contiguous())
+            bias.append(b)
+        stats = [t.detach().clone() for t in (model.feat_mean, model.feat_std, model.delta_mean, model.delta_std)]
+    packed = PackedDecoder(tuple(state_w), tuple(w.t().contiguous() for w in state_w), tuple(latent_w),
+                           tuple(bias), *stats, F)
+    object.__setattr__(model, "_packed_decoder", (key, packed))
+    return packed
+
+
+def _gram_schmidt(a1: torch.Tensor, a2: torch.Tensor):
+    """b1, b2 (..., 3) and the clamped norms n1, n2 (..., 1), as ``body.rotations._gram_schmidt``."""
+    n1 = torch.linalg.vector_norm(a1, dim=-1, keepdim=True).clamp_min(GRAM_SCHMIDT_EPS)
+    b1 = a1 / n1
+    u = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
+    n2 = torch.linalg.vector_norm(u, dim=-1, keepdim=True).clamp_min(GRAM_SCHMIDT_EPS)
+    return b1, u / n2, n1, n2
+
+
+def _normalise_jacobian(v: torch.Tensor, unit: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+    """d(v / max(|v|, eps)) / dv (..., 3, 3): (I - u u^T) / |v|, or I / eps where the norm is clamped."""
+    eye = torch.eye(3, dtype=v.dtype, device=v.device)
+    proj = (eye - unit[..., :, None] * unit[..., None, :]) / n[..., None]
+    clamped = (torch.linalg.vector_norm(v, dim=-1) < GRAM_SCHMIDT_EPS)[..., None, None]
+    return torch.where(clamped, eye / GRAM_SCHMIDT_EPS, proj)
+
+
+def gram_schmidt_jacobian(d6: torch.Tensor) -> torch.Tensor:
+    """(..., 6) 6D rotations -> (..., 6, 6): d [b1, b2] / d [a1, a2] of the Gram-Schmidt projection."""
+    a1, a2 = d6[..., :3], d6[..., 3:]
+    b1, b2, n1, n2 = _gram_schmidt(a1, a2)
+    u = b2 * n2
+    eye = torch.eye(3, dtype=d6.dtype, device=d6.device)
+    db1_da1 = _normalise_jacobian(a1, b1, n1)
+    db2_du = _normalise_jacobian(u, b2, n2)
+    # u = a2 - b1 (b1 . a2): du/da2 = I - b1 b1^T, du/db1 = -(b1 . a2) I - b1 a2^T
+    du_da2 = eye - b1[..., :, None] * b1[..., None, :]
+    du_db1 = -(b1 * a2).sum(-1)[..., None, None] * eye - b1[..., :, None] * a2[..., None, :]
+    db2_da1 = db2_du @ du_db1 @ db1_da1
+    db2_da2 = db2_du @ du_da2
+    top = torch.cat([db1_da1, torch.zeros_like(db1_da1)], -1)
+    bottom = torch.cat([db2_da1, db2_da2], -1)
+    return torch.cat([top, bottom], -2)
+
+
+def _orthonormalise(pre: torch.Tensor) -> torch.Tensor:
+    r6 = pre[..., ROT_SPAN].reshape(*pre.shape[:-1], -1, 6)
+    b1, b2, _, _ = _gram_schmidt(r6[..., :3], r6[..., 3:])
+    out = pre.clone()
+    out[..., ROT_SPAN] = torch.cat([b1, b2], -1).flatten(-2)
+    return out
+
+
+class _FusedDecoderChain(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x0: torch.Tensor, z: torch.Tensor, packed: PackedDecoder):
+        B, T, _ = z.shape
+        F = packed.feature_size
+        n_layers = len(packed.state_w)
+        # the latent's share of every layer, all steps at once: (B, T, out_k)
+        latent_in = [torch.addmm(b, z.reshape(B * T, -1), wz.t()).reshape(B, T, -1)
+                     for wz, b in zip(packed.latent_w, packed.bias)]
+        feats = x0.new_empty(B, T + 1, F)
+        feats[:, 0] = x0
+        pre_act = [x0.new_empty(B, T, w.shape[0]) for w in packed.state_w[:-1]]
+        out = x0.new_empty(B, T, packed.state_w[-1].shape[0])
+        pre = x0.new_empty(B, T, F)
+        x = x0
+        for t in range(T):
+            h = (x - packed.feat_mean) / packed.feat_std
+            for k in range(n_layers - 1):
+                a = torch.addmm(latent_in[k][:, t], h, packed.state_w_t[k])
+                pre_act[k][:, t] = a
+                h = Fn.gelu(a)
+            o = torch.addmm(latent_in[-1][:, t], h, packed.state_w_t[-1])
+            out[:, t] = o
+            p = x + packed.delta_mean + packed.delta_std * o[:, :F]
+            pre[:, t] = p
+            x = _orthonormalise(p)
+            feats[:, t + 1] = x
+        ctx.packed = packed
+        ctx.save_for_backward(pre, *pre_act)
+        return feats, out[..., F:F + NUM_CONTACTS], out[..., F + NUM_CONTACTS]
+
+    @staticmethod
+    def backward(ctx, g_feats, g_contact, g_plane):
+        packed: PackedDecoder = ctx.packed
+        pre, *pre_act = ctx.saved_tensors
+        B, T, F = pre.shape
+        n_layers = len(packed.state_w)
+        if g_feats is None:
+            g_feats = pre.new_zeros(B, T + 1, F)
+        g_out = pre.new_zeros(B, T, packed.state_w[-1].shape[0])
+        if g_contact is not None:
+            g_out[..., F:F + NUM_CONTACTS] = g_contact
+        if g_plane is not None:
+            g_out[..., F + NUM_CONTACTS] = g_plane
+        # everything that does not depend on the carried gradient, batched over the steps
+        gelu_slope = [torch.ops.aten.gelu_backward(torch.ones_like(a), a) for a in pre_act]
+        r6 = pre[..., ROT_SPAN].reshape(B, T, -1, 6)
+        jac_t = gram_schmidt_jacobian(r6).transpose(-1, -2).contiguous()  # (B, T, R, 6, 6)
+        g_pre_act = [torch.empty_like(a) for a in pre_act]
+        carry = pre.new_zeros(B, F)  # dL/dx_t through the steps after t
+        for t in range(T - 1, -1, -1):
+            g = g_feats[:, t + 1] + carry
+            g_rot = (jac_t[:, t] @ g[:, ROT_SPAN].reshape(B, -1, 6, 1)).reshape(B, -1)
+            g_p = g.clone()
+            g_p[:, ROT_SPAN] = g_rot
+            g_out[:, t, :F] = g_p * packed.delta_std
+            g_h = g_out[:, t] @ packed.state_w[-1]
+            for k in range(n_layers - 2, -1, -1):
+                g_a = g_h * gelu_slope[k][:, t]
+                g_pre_act[k][:, t] = g_a
+                g_h = g_a @ packed.state_w[k]
+            carry = g_p + g_h / packed.feat_std  # the residual x_{t-1} -> pre_t, and the first layer's input
+        g_x0 = g_feats[:, 0] + carry
+        g_z = g_out.reshape(B * T, -1) @ packed.latent_w[-1]
+        for k in range(n_layers - 1):
+            g_z = g_z + g_pre_act[k].reshape(B * T, -1) @ packed.latent_w[k]
+        return g_x0, g_z.reshape(B, T, -1), None
+
+
+def fused_decoder_chain(model: MotionCVAE, x0: torch.Tensor, z: torch.Tensor):
+    """Chain the frozen decoder over latents z (B, T, D) from x0 (B, F).
+
+    Returns features (B, T+1, F) with frame 0 = x0, contact logits (B, T, 2) and step-plane logits (B, T),
+    differentiable with respect to x0 and z (not the weights). Raises if a decoder weight requires grad.
+    """
+    if any(p.requires_grad for p in model.decoder.parameters()):
+        raise ValueError("fused_decoder_chain needs frozen decoder weights (requires_grad False); "
+                         "use MotionCVAE.decode step by step to train")
+    if z.shape[1] == 0:
+        return x0[:, None], z.new_zeros(z.shape[0], 0, NUM_CONTACTS), z.new_zeros(z.shape[0], 0)
+    return _FusedDecoderChain.apply(x0, z, pack_decoder(model))
