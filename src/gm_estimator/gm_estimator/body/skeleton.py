@@ -42,6 +42,21 @@ _HEAD = JOINT_INDEX["head"]
 _ANKLES = (JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"])
 
 
+def _depth_levels() -> tuple[tuple[list[int], list[int]], ...]:
+    """The non-root joints grouped by depth in the tree: ((joints, their parents), ...), root's children first."""
+    depth = [0] * NUM_JOINTS
+    for j in range(1, NUM_JOINTS):
+        depth[j] = depth[PARENTS[j]] + 1
+    levels = []
+    for d in range(1, max(depth) + 1):
+        joints = [j for j in range(NUM_JOINTS) if depth[j] == d]
+        levels.append((joints, [PARENTS[j] for j in joints]))
+    return tuple(levels)
+
+
+_DEPTH_LEVELS = _depth_levels()
+
+
 def _chain_to_root(j: int) -> list[int]:
     out = []
     while j > 0:
@@ -138,12 +153,17 @@ class SkeletonModel(torch.nn.Module):
         Returns: joints (B, T, 24, 3) [m, world], global_rot (B, T, 24, 3, 3).
         """
         off = self.rest_offsets(beta, height)[:, None]  # (B, 1, 24, 3)
-        g_rot = [local_rot[:, :, 0]]
-        g_pos = [root_trans]
-        for j in range(1, NUM_JOINTS):
-            p = PARENTS[j]
-            g_pos.append(g_pos[p] + (g_rot[p] @ off[:, :, j, :, None])[..., 0])
-            g_rot.append(g_rot[p] @ local_rot[:, :, j])
+        g_rot: list = [None] * NUM_JOINTS
+        g_pos: list = [None] * NUM_JOINTS
+        g_rot[0], g_pos[0] = local_rot[:, :, 0], root_trans
+        # One batched step per depth of the tree instead of one per joint: the same products, fewer ops.
+        for joints, parents in _DEPTH_LEVELS:
+            parent_rot = torch.stack([g_rot[p] for p in parents], 2)  # (B, T, n, 3, 3)
+            parent_pos = torch.stack([g_pos[p] for p in parents], 2)
+            pos = parent_pos + (parent_rot @ off[:, :, joints, :, None])[..., 0]
+            rot = parent_rot @ local_rot[:, :, joints]
+            for j, r, q in zip(joints, rot.unbind(2), pos.unbind(2)):
+                g_rot[j], g_pos[j] = r, q
         return torch.stack(g_pos, 2), torch.stack(g_rot, 2)
 
     forward = forward_kinematics

@@ -16,9 +16,10 @@ Sizes (``CVAEConfig``): latent 48 (HuMoR's size; the thesis uses 24 -- 48 keeps 
 reconstruction under 1 cm, and the latent count costs nothing in the estimator's optimiser), encoder
 and prior 2 x 256, decoder 3 x 384 with z re-injected at every layer (HuMoR's decoder does the same so
 that the latent is not washed out by the state). At batch 1 a decoder step is ~10 small matmuls, so a
-60-step rollout + backward + Adam step is dominated by per-op overhead (0.14 s on one CPU core, see
-``bench/cvae/bench_rollout.py``), not by width; 384 was the largest width that did not slow training on
-the 2-core machine noticeably.
+rollout + backward + Adam step through autograd is dominated by per-op overhead, not by width; 384 was
+the largest width that did not slow training on the 2-core machine noticeably. The estimator, whose
+decoder is frozen, runs the chain as one autograd node with a hand-written backward
+(``fused_chain.py``; both timed by ``bench/cvae/bench_rollout.py``).
 
 All inputs are normalised with per-feature mean/std of the training set, stored as buffers with the
 weights (``feat_mean``, ``feat_std``, ``delta_mean``, ``delta_std``).
