@@ -3,7 +3,8 @@ import pytest
 import torch
 
 from gm_estimator.body.rotations import orthonormalize_rot6d
-from gm_estimator.cvae.fused_chain import fused_decoder_chain, gram_schmidt_jacobian
+from gm_estimator.body.rotations import gram_schmidt_jacobian
+from gm_estimator.cvae.fused_chain import fused_decoder_chain
 from gm_estimator.cvae.model import MotionCVAE
 from gm_estimator.cvae.rollout import load_pretrained, rollout
 

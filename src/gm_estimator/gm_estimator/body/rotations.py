@@ -87,13 +87,47 @@ def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
     ], -1).reshape(q.shape[:-1] + (3, 3))
 
 
+def gram_schmidt_parts(d6: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """The first two orthonormal columns b1, b2 (..., 3) of a 6D rotation (..., 6), and the clamped norms
+    n1, n2 (..., 1) they were divided by (``gram_schmidt_jacobian`` needs them)."""
+    a1, a2 = d6[..., :3], d6[..., 3:]
+    n1 = torch.linalg.vector_norm(a1, dim=-1, keepdim=True).clamp_min(_EPS)
+    b1 = a1 / n1
+    u = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
+    n2 = torch.linalg.vector_norm(u, dim=-1, keepdim=True).clamp_min(_EPS)
+    return b1, u / n2, n1, n2
+
+
 def _gram_schmidt(d6: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The first two orthonormal columns b1, b2 (..., 3) of a 6D rotation (..., 6)."""
-    a1, a2 = d6[..., :3], d6[..., 3:]
-    b1 = a1 / a1.norm(dim=-1, keepdim=True).clamp_min(_EPS)
-    a2 = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
-    b2 = a2 / a2.norm(dim=-1, keepdim=True).clamp_min(_EPS)
-    return b1, b2
+    return gram_schmidt_parts(d6)[:2]
+
+
+def _normalise_jacobian(v: torch.Tensor, unit: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+    """d(v / max(|v|, eps)) / dv (..., 3, 3): (I - u u^T) / |v|, or I / eps where the norm is clamped."""
+    eye = torch.eye(3, dtype=v.dtype, device=v.device)
+    proj = (eye - unit[..., :, None] * unit[..., None, :]) / n[..., None]
+    clamped = (torch.linalg.vector_norm(v, dim=-1) < _EPS)[..., None, None]
+    return torch.where(clamped, eye / _EPS, proj)
+
+
+def gram_schmidt_jacobian(d6: torch.Tensor) -> torch.Tensor:
+    """(..., 6) 6D rotations -> (..., 6, 6): d [b1, b2] / d [a1, a2] of the Gram-Schmidt projection
+    (``orthonormalize_rot6d``), for hand-written backward passes such as ``cvae.fused_chain``."""
+    a2 = d6[..., 3:]
+    b1, b2, n1, n2 = gram_schmidt_parts(d6)
+    u = b2 * n2
+    eye = torch.eye(3, dtype=d6.dtype, device=d6.device)
+    db1_da1 = _normalise_jacobian(d6[..., :3], b1, n1)
+    db2_du = _normalise_jacobian(u, b2, n2)
+    # u = a2 - b1 (b1 . a2): du/da2 = I - b1 b1^T, du/db1 = -(b1 . a2) I - b1 a2^T
+    du_da2 = eye - b1[..., :, None] * b1[..., None, :]
+    du_db1 = -(b1 * a2).sum(-1)[..., None, None] * eye - b1[..., :, None] * a2[..., None, :]
+    db2_da1 = db2_du @ du_db1 @ db1_da1
+    db2_da2 = db2_du @ du_da2
+    top = torch.cat([db1_da1, torch.zeros_like(db1_da1)], -1)
+    bottom = torch.cat([db2_da1, db2_da2], -1)
+    return torch.cat([top, bottom], -2)
 
 
 def rot6d_to_matrix(d6: torch.Tensor) -> torch.Tensor:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as Fn
 
-from ..body.rotations import _EPS as GRAM_SCHMIDT_EPS
+from ..body.rotations import gram_schmidt_jacobian, gram_schmidt_parts
 from .model import NUM_CONTACTS, ROT_SPAN, MotionCVAE
 
 
@@ -77,44 +77,9 @@ def pack_decoder(model: MotionCVAE) -> PackedDecoder:
     return packed
 
 
-def _gram_schmidt(a1: torch.Tensor, a2: torch.Tensor):
-    """b1, b2 (..., 3) and the clamped norms n1, n2 (..., 1), as ``body.rotations._gram_schmidt``."""
-    n1 = torch.linalg.vector_norm(a1, dim=-1, keepdim=True).clamp_min(GRAM_SCHMIDT_EPS)
-    b1 = a1 / n1
-    u = a2 - (b1 * a2).sum(-1, keepdim=True) * b1
-    n2 = torch.linalg.vector_norm(u, dim=-1, keepdim=True).clamp_min(GRAM_SCHMIDT_EPS)
-    return b1, u / n2, n1, n2
-
-
-def _normalise_jacobian(v: torch.Tensor, unit: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
-    """d(v / max(|v|, eps)) / dv (..., 3, 3): (I - u u^T) / |v|, or I / eps where the norm is clamped."""
-    eye = torch.eye(3, dtype=v.dtype, device=v.device)
-    proj = (eye - unit[..., :, None] * unit[..., None, :]) / n[..., None]
-    clamped = (torch.linalg.vector_norm(v, dim=-1) < GRAM_SCHMIDT_EPS)[..., None, None]
-    return torch.where(clamped, eye / GRAM_SCHMIDT_EPS, proj)
-
-
-def gram_schmidt_jacobian(d6: torch.Tensor) -> torch.Tensor:
-    """(..., 6) 6D rotations -> (..., 6, 6): d [b1, b2] / d [a1, a2] of the Gram-Schmidt projection."""
-    a1, a2 = d6[..., :3], d6[..., 3:]
-    b1, b2, n1, n2 = _gram_schmidt(a1, a2)
-    u = b2 * n2
-    eye = torch.eye(3, dtype=d6.dtype, device=d6.device)
-    db1_da1 = _normalise_jacobian(a1, b1, n1)
-    db2_du = _normalise_jacobian(u, b2, n2)
-    # u = a2 - b1 (b1 . a2): du/da2 = I - b1 b1^T, du/db1 = -(b1 . a2) I - b1 a2^T
-    du_da2 = eye - b1[..., :, None] * b1[..., None, :]
-    du_db1 = -(b1 * a2).sum(-1)[..., None, None] * eye - b1[..., :, None] * a2[..., None, :]
-    db2_da1 = db2_du @ du_db1 @ db1_da1
-    db2_da2 = db2_du @ du_da2
-    top = torch.cat([db1_da1, torch.zeros_like(db1_da1)], -1)
-    bottom = torch.cat([db2_da1, db2_da2], -1)
-    return torch.cat([top, bottom], -2)
-
-
 def _orthonormalise(pre: torch.Tensor) -> torch.Tensor:
     r6 = pre[..., ROT_SPAN].reshape(*pre.shape[:-1], -1, 6)
-    b1, b2, _, _ = _gram_schmidt(r6[..., :3], r6[..., 3:])
+    b1, b2, _, _ = gram_schmidt_parts(r6)
     out = pre.clone()
     out[..., ROT_SPAN] = torch.cat([b1, b2], -1).flatten(-2)
     return out
