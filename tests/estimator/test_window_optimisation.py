@@ -8,7 +8,7 @@ from gm_estimator.cvae.rollout import load_pretrained
 from gm_estimator.estimator.config import EstimatorConfig
 from gm_estimator.estimator.observations import WindowObservations
 from gm_estimator.estimator.sliding import SlidingWindowEstimator
-from gm_estimator.estimator.window import WindowOdometry, WindowOptimizer
+from gm_estimator.estimator.window import WindowOdometry, WindowOptimizer, pass_lr_factor
 from gm_estimator.geometry import focal_from_vfov
 from gm_eval.metrics import camera_path_error, subject_position_error
 
@@ -58,6 +58,26 @@ def test_estimated_subject_and_camera_paths_follow_the_truth(model, scene):
     travelled = np.linalg.norm(truth["centres"][-1] - truth["centres"][0])
     est = np.linalg.norm((r.centre[-1] - r.centre[0]).numpy())
     assert 0.5 * travelled < est < 2.0 * travelled  # the camera moves with the walker, metric scale
+
+
+def test_pass_learning_rate_is_constant_then_falls_along_a_cosine_to_the_final_factor():
+    steps = [pass_lr_factor(i, 100, 0.4, 0.1) for i in range(100)]
+    assert steps[:60] == [1.0] * 60
+    tail = np.array(steps[60:])
+    assert np.all(np.diff(tail) < 0) and tail[0] < 1.0
+    assert steps[-1] == pytest.approx(0.1)
+    assert [pass_lr_factor(i, 50, 0.0, 0.1) for i in range(50)] == [1.0] * 50  # off: constant
+
+
+def test_every_pass_decays_its_learning_rates_and_the_next_pass_starts_from_the_configured_ones(model, scene):
+    opt, state, odo, _ = _window(model, scene, lr_decay_fraction=0.5, lr_final_factor=0.2)
+    cfg = opt.config
+    opt.optimise(state, 4, odo)
+    lrs = [g["lr"] for g in state.optimizer.param_groups]
+    assert lrs == pytest.approx([0.2 * cfg.lr, 0.2 * cfg.camera_lr, 0.2 * cfg.focal_lr])
+    opt.optimise(state, 1, odo)  # too short for a decay (round(0.5) = 0 steps): the configured rates again
+    assert [g["lr"] for g in state.optimizer.param_groups] == pytest.approx([cfg.lr, cfg.camera_lr, cfg.focal_lr])
+    assert state.iterations == 5
 
 
 def test_gradients_reach_latents_camera_and_focal(model, scene):

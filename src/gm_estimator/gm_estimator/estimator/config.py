@@ -38,6 +38,8 @@ class EstimatorConfig:
     lr: float = 0.02
     camera_lr: float = 0.01
     focal_lr: float = 0.01
+    lr_decay_fraction: float = 0.0
+    lr_final_factor: float = 0.1
     # loss weights (eq. 5.19 plus the prior and regularisers)
     w_rep: float = 1.0
     # 40 -> 100 (eleventh session): MPJPE dev d1-d10 38.1 -> 35.4 mm, held out h1-h10 40.4 -> 36.5 (subject 76.5 -> 74.3);
@@ -105,6 +107,10 @@ class EstimatorConfig:
             raise ValueError(f"step_plane_labels {self.step_plane_labels!r}: one of {', '.join(STEP_PLANE_LABEL_CHOICES)}")
         if not 0.0 <= self.rotation_only_min_fraction <= 1.0:
             raise ValueError(f"rotation_only_min_fraction must be in [0, 1], got {self.rotation_only_min_fraction}")
+        if not 0.0 <= self.lr_decay_fraction <= 1.0:
+            raise ValueError(f"lr_decay_fraction must be in [0, 1], got {self.lr_decay_fraction}")
+        if not 0.0 < self.lr_final_factor <= 1.0:
+            raise ValueError(f"lr_final_factor must be in (0, 1], got {self.lr_final_factor}")
         if self.stance_rule not in STANCE_RULE_CHOICES:
             raise ValueError(f"stance_rule {self.stance_rule!r}: one of {', '.join(STANCE_RULE_CHOICES)}")
 
@@ -147,6 +153,10 @@ DESCRIPTIONS: dict[str, str] = {
     "lr": "Adam learning rate of latents, initial state and shape",
     "camera_lr": "Adam learning rate of the camera rotations and centres",
     "focal_lr": "Adam learning rate of log unit focal",
+    "lr_decay_fraction": "last share of every pass (first pass and each refinement) over which the learning rates "
+                         "fall along a cosine to lr_final_factor times their value (0 = constant rates)",
+    "lr_final_factor": "learning rates at the end of a pass, as a multiple of lr, camera_lr and focal_lr "
+                       "(with lr_decay_fraction > 0)",
     "w_rep": "weight of L_rep, robust reprojection (eq. 5.15)",
     "w_pose": "weight of L_P, local 3D pose (eq. 5.17, joint form), per m^2",
     "w_shape": "weight of L_B, body shape (eq. 5.18)",

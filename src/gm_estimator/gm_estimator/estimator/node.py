@@ -63,7 +63,7 @@ PLANNED_MODES = ()
 _RANGES = {  # (low, high) for numeric parameters
     "window_frames": (4, 600), "stride_frames": (1, 599), "fps": (1.0, 240.0), "initial_vfov_deg": (1.0, 170.0),
     "iterations": (0, 10000), "refine_iterations": (0, 10000), "cold_start_factor": (1.0, 100.0),
-    "max_refinements": (0, 100),
+    "max_refinements": (0, 100), "lr_decay_fraction": (0.0, 1.0), "lr_final_factor": (1e-3, 1.0),
     "cold_focal_wait_frames": (0, 600),
     "odometry_timeout_s": (0.0, 600.0),
 }

@@ -39,6 +39,18 @@ ROBUST_START_FACTOR = 4.0
 first pass (graduated non-convexity)."""
 
 
+def pass_lr_factor(step: int, steps: int, decay_fraction: float, final_factor: float) -> float:
+    """Learning-rate multiplier of Adam step ``step`` (0-based) of a pass of ``steps``: 1 until the last
+    ``decay_fraction`` of the pass, then a cosine down to ``final_factor`` at its last step, so each pass
+    ends on small steps instead of Adam's constant-rate jitter around the optimum."""
+    n_decay = int(round(decay_fraction * steps))
+    start = steps - n_decay
+    if n_decay <= 0 or step < start:
+        return 1.0
+    progress = (step - start + 1) / n_decay  # (0, 1]: the last step reaches final_factor
+    return final_factor + (1.0 - final_factor) * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
 @dataclass
 class WindowOdometry:
     """Odometry deltas of a window's consecutive frame pairs (pair k = frames k, k+1).
@@ -327,6 +339,8 @@ class WindowOptimizer:
                 groups.append({"params": [s.omega, s.centre], "lr": cfg.camera_lr})
             if cfg.focal_px <= 0:
                 groups.append({"params": [s.log_f], "lr": cfg.focal_lr})
+            for g in groups:
+                g["base_lr"] = g["lr"]
             s.optimizer = torch.optim.Adam(groups)
         return s.optimizer
 
@@ -399,8 +413,12 @@ class WindowOptimizer:
                  b_ransac: float = 0.0) -> WindowResult:
         """Run ``iterations`` Adam steps (continuing the state's optimiser) and return the estimate."""
         opt = self._optimizer(s)
+        cfg = self.config
         t0 = time.perf_counter()
-        for _ in range(int(iterations)):
+        for i in range(int(iterations)):
+            factor = pass_lr_factor(i, int(iterations), cfg.lr_decay_fraction, cfg.lr_final_factor)
+            for g in opt.param_groups:
+                g["lr"] = g["base_lr"] * factor
             opt.zero_grad(set_to_none=True)
             total, _, _, _, _, _ = self._evaluate(s, odometry, b_ransac)
             if not torch.isfinite(total):
