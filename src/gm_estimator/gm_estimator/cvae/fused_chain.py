@@ -13,16 +13,25 @@ The arithmetic is the decoder's own, re-associated:
 * the 6D rotations' Gram-Schmidt (``orthonormalize_features``) is differentiated through its 6 x 6
   Jacobian per rotation, computed batched over all steps after the forward loop.
 So values agree with ``MotionCVAE.decode`` chained step by step up to float rounding (tested).
+
+On CPU the two loops run in NumPy (``backend="numpy"``, the default there): a step is a few matrix-vector
+products on one 1 x 384 row, where torch's per-op dispatch (3-5 us) cost more than the arithmetic and NumPy's is
+about 1 us; the forward of a 44-step chain took 10.7 ms in torch and 4.1 ms in NumPy (fourteenth session,
+throw-away timing). ``backend="torch"`` is the same maths in torch ops, for tensors on other devices.
 Shapes: x0 (B, F), z (B, T, D) -> features (B, T+1, F) (frame 0 = x0), contact logits (B, T, 2),
 step-plane logit (B, T).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as Fn
+from scipy.special import erf
 
+from ..body.rotations import _EPS as GRAM_SCHMIDT_EPS
 from ..body.rotations import gram_schmidt_jacobian, gram_schmidt_parts
 from .model import NUM_CONTACTS, ROT_SPAN, MotionCVAE
 
@@ -85,15 +94,101 @@ def _orthonormalise(pre: torch.Tensor) -> torch.Tensor:
     return out
 
 
+_INV_SQRT2 = 1.0 / math.sqrt(2.0)
+_INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
+BACKENDS = ("auto", "numpy", "torch")
+
+
+def _np_gelu(a: np.ndarray) -> np.ndarray:
+    """The exact (erf) GELU of ``nn.GELU()``."""
+    return 0.5 * a * (1.0 + erf(a * _INV_SQRT2))
+
+
+def _np_gelu_slope(a: np.ndarray) -> np.ndarray:
+    """d GELU / da = Phi(a) + a phi(a)."""
+    return 0.5 * (1.0 + erf(a * _INV_SQRT2)) + a * np.exp(-0.5 * a * a) * _INV_SQRT_2PI
+
+
+def _np_orthonormalise_(p: np.ndarray) -> None:
+    """Gram-Schmidt on the 6D rotations of the features p (B, F), in place (``gram_schmidt_parts``)."""
+    r6 = p[:, ROT_SPAN].reshape(p.shape[0], -1, 6)
+    a1, a2 = r6[..., :3], r6[..., 3:]
+    b1 = a1 / np.maximum(np.sqrt((a1 * a1).sum(-1, keepdims=True)), GRAM_SCHMIDT_EPS)
+    u = a2 - (b1 * a2).sum(-1, keepdims=True) * b1
+    b2 = u / np.maximum(np.sqrt((u * u).sum(-1, keepdims=True)), GRAM_SCHMIDT_EPS)
+    p[:, ROT_SPAN] = np.concatenate([b1, b2], -1).reshape(p.shape[0], -1)
+
+
+def _np_forward(x0: np.ndarray, latent_in: list, packed: "PackedDecoder"):
+    """The chain in NumPy: x0 (B, F), latent_in[k] (B, T, out_k) -> feats (B, T+1, F), out (B, T, out_last),
+    pre (B, T, F) residual sums before Gram-Schmidt, pre_act[k] (B, T, out_k) hidden pre-activations."""
+    w_t = [w.numpy() for w in packed.state_w_t]
+    mean, std = packed.feat_mean.numpy(), packed.feat_std.numpy()
+    d_mean, d_std = packed.delta_mean.numpy(), packed.delta_std.numpy()
+    B, T, _ = latent_in[0].shape
+    F = packed.feature_size
+    feats = np.empty((B, T + 1, F), x0.dtype)
+    feats[:, 0] = x0
+    pre = np.empty((B, T, F), x0.dtype)
+    pre_act = [np.empty((B, T, w.shape[1]), x0.dtype) for w in w_t[:-1]]
+    out = np.empty((B, T, w_t[-1].shape[1]), x0.dtype)
+    x = x0
+    for t in range(T):
+        h = (x - mean) / std
+        for k in range(len(w_t) - 1):
+            a = h @ w_t[k] + latent_in[k][:, t]
+            pre_act[k][:, t] = a
+            h = _np_gelu(a)
+        o = h @ w_t[-1] + latent_in[-1][:, t]
+        out[:, t] = o
+        p = x + d_mean + d_std * o[:, :F]
+        pre[:, t] = p
+        _np_orthonormalise_(p)
+        feats[:, t + 1] = p
+        x = p
+    return feats, out, pre, pre_act
+
+
+def _np_backward(g_feats: np.ndarray, g_out: np.ndarray, pre: np.ndarray, pre_act: list, jac_t: np.ndarray,
+                 packed: "PackedDecoder"):
+    """Reverse loop of ``_np_forward``: g_out (B, T, out_last) holds the head logits' gradients and gets the
+    residual's; returns dL/dx0 (B, F) and g_pre_act[k] (B, T, out_k) for the latent products."""
+    w = [m.numpy() for m in packed.state_w]
+    std, d_std = packed.feat_std.numpy(), packed.delta_std.numpy()
+    B, T, F = pre.shape
+    slope = [_np_gelu_slope(a) for a in pre_act]
+    g_pre_act = [np.empty_like(a) for a in pre_act]
+    carry = np.zeros((B, F), pre.dtype)
+    for t in range(T - 1, -1, -1):
+        g_p = g_feats[:, t + 1] + carry
+        g_r = g_p[:, ROT_SPAN].reshape(B, -1, 6, 1)
+        g_p[:, ROT_SPAN] = (jac_t[:, t] @ g_r).reshape(B, -1)
+        g_out[:, t, :F] = g_p * d_std
+        g_h = g_out[:, t] @ w[-1]
+        for k in range(len(w) - 2, -1, -1):
+            g_a = g_h * slope[k][:, t]
+            g_pre_act[k][:, t] = g_a
+            g_h = g_a @ w[k]
+        carry = g_p + g_h / std
+    return g_feats[:, 0] + carry, g_pre_act
+
+
 class _FusedDecoderChain(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, x0: torch.Tensor, z: torch.Tensor, packed: PackedDecoder):
+    def forward(ctx, x0: torch.Tensor, z: torch.Tensor, packed: PackedDecoder, use_numpy: bool):
         B, T, _ = z.shape
         F = packed.feature_size
         n_layers = len(packed.state_w)
         # the latent's share of every layer, all steps at once: (B, T, out_k)
         latent_in = [torch.addmm(b, z.reshape(B * T, -1), wz.t()).reshape(B, T, -1)
                      for wz, b in zip(packed.latent_w, packed.bias)]
+        ctx.packed = packed
+        ctx.use_numpy = use_numpy
+        if use_numpy:
+            feats, out, pre, pre_act = _np_forward(x0.detach().numpy(), [a.numpy() for a in latent_in], packed)
+            out = torch.from_numpy(out)
+            ctx.save_for_backward(torch.from_numpy(pre), *(torch.from_numpy(a) for a in pre_act))
+            return torch.from_numpy(feats), out[..., F:F + NUM_CONTACTS], out[..., F + NUM_CONTACTS]
         feats = x0.new_empty(B, T + 1, F)
         feats[:, 0] = x0
         pre_act = [x0.new_empty(B, T, w.shape[0]) for w in packed.state_w[:-1]]
@@ -112,7 +207,6 @@ class _FusedDecoderChain(torch.autograd.Function):
             pre[:, t] = p
             x = _orthonormalise(p)
             feats[:, t + 1] = x
-        ctx.packed = packed
         ctx.save_for_backward(pre, *pre_act)
         return feats, out[..., F:F + NUM_CONTACTS], out[..., F + NUM_CONTACTS]
 
@@ -130,39 +224,59 @@ class _FusedDecoderChain(torch.autograd.Function):
         if g_plane is not None:
             g_out[..., F + NUM_CONTACTS] = g_plane
         # everything that does not depend on the carried gradient, batched over the steps
-        gelu_slope = [torch.ops.aten.gelu_backward(torch.ones_like(a), a) for a in pre_act]
         r6 = pre[..., ROT_SPAN].reshape(B, T, -1, 6)
         jac_t = gram_schmidt_jacobian(r6).transpose(-1, -2).contiguous()  # (B, T, R, 6, 6)
-        g_pre_act = [torch.empty_like(a) for a in pre_act]
-        carry = pre.new_zeros(B, F)  # dL/dx_t through the steps after t
-        for t in range(T - 1, -1, -1):
-            g = g_feats[:, t + 1] + carry
-            g_rot = (jac_t[:, t] @ g[:, ROT_SPAN].reshape(B, -1, 6, 1)).reshape(B, -1)
-            g_p = g.clone()
-            g_p[:, ROT_SPAN] = g_rot
-            g_out[:, t, :F] = g_p * packed.delta_std
-            g_h = g_out[:, t] @ packed.state_w[-1]
-            for k in range(n_layers - 2, -1, -1):
-                g_a = g_h * gelu_slope[k][:, t]
-                g_pre_act[k][:, t] = g_a
-                g_h = g_a @ packed.state_w[k]
-            carry = g_p + g_h / packed.feat_std  # the residual x_{t-1} -> pre_t, and the first layer's input
-        g_x0 = g_feats[:, 0] + carry
+        if ctx.use_numpy:
+            g_x0, g_pre_act = _np_backward(g_feats.numpy().copy(), g_out.numpy(), pre.numpy(),
+                                           [a.numpy() for a in pre_act], jac_t.numpy(), packed)
+            g_x0 = torch.from_numpy(g_x0)
+            g_pre_act = [torch.from_numpy(a) for a in g_pre_act]
+        else:
+            g_x0, g_pre_act = _torch_backward(g_feats, g_out, pre, pre_act, jac_t, packed)
         g_z = g_out.reshape(B * T, -1) @ packed.latent_w[-1]
         for k in range(n_layers - 1):
             g_z = g_z + g_pre_act[k].reshape(B * T, -1) @ packed.latent_w[k]
-        return g_x0, g_z.reshape(B, T, -1), None
+        return g_x0, g_z.reshape(B, T, -1), None, None
 
 
-def fused_decoder_chain(model: MotionCVAE, x0: torch.Tensor, z: torch.Tensor):
+def _torch_backward(g_feats, g_out, pre, pre_act, jac_t, packed: PackedDecoder):
+    """``_np_backward`` in torch ops (tensors on other devices)."""
+    B, T, F = pre.shape
+    n_layers = len(packed.state_w)
+    gelu_slope = [torch.ops.aten.gelu_backward(torch.ones_like(a), a) for a in pre_act]
+    g_pre_act = [torch.empty_like(a) for a in pre_act]
+    carry = pre.new_zeros(B, F)  # dL/dx_t through the steps after t
+    for t in range(T - 1, -1, -1):
+        g = g_feats[:, t + 1] + carry
+        g_rot = (jac_t[:, t] @ g[:, ROT_SPAN].reshape(B, -1, 6, 1)).reshape(B, -1)
+        g_p = g.clone()
+        g_p[:, ROT_SPAN] = g_rot
+        g_out[:, t, :F] = g_p * packed.delta_std
+        g_h = g_out[:, t] @ packed.state_w[-1]
+        for k in range(n_layers - 2, -1, -1):
+            g_a = g_h * gelu_slope[k][:, t]
+            g_pre_act[k][:, t] = g_a
+            g_h = g_a @ packed.state_w[k]
+        carry = g_p + g_h / packed.feat_std  # the residual x_{t-1} -> pre_t, and the first layer's input
+    return g_feats[:, 0] + carry, g_pre_act
+
+
+def fused_decoder_chain(model: MotionCVAE, x0: torch.Tensor, z: torch.Tensor, backend: str = "auto"):
     """Chain the frozen decoder over latents z (B, T, D) from x0 (B, F).
 
     Returns features (B, T+1, F) with frame 0 = x0, contact logits (B, T, 2) and step-plane logits (B, T),
     differentiable with respect to x0 and z (not the weights). Raises if a decoder weight requires grad.
+    ``backend``: "numpy" (CPU tensors only), "torch", or "auto" (numpy on CPU, else torch).
     """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend {backend!r}: one of {', '.join(BACKENDS)}")
+    on_cpu = x0.device.type == "cpu" and z.device.type == "cpu"
+    if backend == "numpy" and not on_cpu:
+        raise ValueError("the numpy backend needs CPU tensors")
+    use_numpy = backend == "numpy" or (backend == "auto" and on_cpu)
     if any(p.requires_grad for p in model.decoder.parameters()):
         raise ValueError("fused_decoder_chain needs frozen decoder weights (requires_grad False); "
                          "use MotionCVAE.decode step by step to train")
     if z.shape[1] == 0:
         return x0[:, None], z.new_zeros(z.shape[0], 0, NUM_CONTACTS), z.new_zeros(z.shape[0], 0)
-    return _FusedDecoderChain.apply(x0, z, pack_decoder(model))
+    return _FusedDecoderChain.apply(x0, z, pack_decoder(model), use_numpy)
