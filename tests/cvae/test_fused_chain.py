@@ -8,7 +8,6 @@ from gm_estimator.cvae.model import MotionCVAE
 from gm_estimator.cvae.rollout import load_pretrained, rollout
 
 STEPS = 20
-BACKENDS = ("numpy", "torch")  # numpy: the CPU default; torch: the same maths for other devices
 
 
 @pytest.fixture(scope="module")
@@ -43,21 +42,19 @@ def test_gram_schmidt_jacobian_matches_autograd():
     assert torch.allclose(gram_schmidt_jacobian(d6), auto.permute(1, 0, 2), atol=1e-12)
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_fused_chain_values_equal_the_stepwise_decoder(frozen64, backend):
+def test_fused_chain_values_equal_the_stepwise_decoder(frozen64):
     x0, z = _inputs(frozen64)
-    fused = fused_decoder_chain(frozen64, x0, z, backend=backend)
+    fused = fused_decoder_chain(frozen64, x0, z)
     for a, b in zip(fused, _stepwise(frozen64, x0, z)):
         assert a.shape == b.shape
         assert torch.allclose(a, b, atol=1e-10, rtol=0)
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_fused_chain_gradients_equal_autograd_through_the_stepwise_decoder(frozen64, backend):
+def test_fused_chain_gradients_equal_autograd_through_the_stepwise_decoder(frozen64):
     """The hand-written backward gives dL/dx0 and dL/dz of any loss on features, contacts and step planes."""
     x0, z = _inputs(frozen64, seed=2)
     g = torch.Generator().manual_seed(3)
-    fused, step = fused_decoder_chain(frozen64, x0, z, backend=backend), _stepwise(frozen64, x0, z)
+    fused, step = fused_decoder_chain(frozen64, x0, z), _stepwise(frozen64, x0, z)
     weights = [torch.randn(t.shape, generator=g, dtype=torch.float64) for t in step]
     grad_fused = torch.autograd.grad(sum((w * t).sum() for w, t in zip(weights, fused)), (x0, z))
     grad_step = torch.autograd.grad(sum((w * t).sum() for w, t in zip(weights, step)), (x0, z))
@@ -65,32 +62,31 @@ def test_fused_chain_gradients_equal_autograd_through_the_stepwise_decoder(froze
         assert torch.allclose(a, b, rtol=1e-9, atol=1e-9 * float(b.abs().max()))
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_fused_chain_passes_gradcheck_on_a_short_chain(frozen64, backend):
+def test_fused_chain_passes_gradcheck_on_a_short_chain(frozen64):
     x0, z = _inputs(frozen64, batch=1, steps=3, seed=4)
-    assert torch.autograd.gradcheck(lambda a, b: fused_decoder_chain(frozen64, a, b, backend=backend), (x0, z),
+    assert torch.autograd.gradcheck(lambda a, b: fused_decoder_chain(frozen64, a, b), (x0, z),
                                     eps=1e-6, atol=1e-5)
 
 
-def test_the_float32_estimator_chain_is_the_same_in_numpy_and_torch():
-    """The estimator's case (float32 weights and inputs): the two backends differ by rounding only."""
+def test_the_float32_estimator_chain_matches_the_stepwise_decoder_to_float32_rounding():
+    """The estimator's case: float32 weights and inputs, a 44-step window chain."""
     m = load_pretrained()
     for p in m.parameters():
         p.requires_grad_(False)
     x0, z = (t.detach().float().requires_grad_(True) for t in _inputs(m.double(), batch=1, steps=44, seed=5))
     m.float()
-    outs = {b: fused_decoder_chain(m, x0, z, backend=b) for b in BACKENDS}
-    for a, b in zip(outs["numpy"], outs["torch"]):
+    fused, step = fused_decoder_chain(m, x0, z), _stepwise(m, x0, z)
+    for a, b in zip(fused, step):
         assert a.dtype == torch.float32 and torch.allclose(a, b, atol=1e-4, rtol=1e-4)
-    grads = {b: torch.autograd.grad(o[0].square().sum() + o[1].sum(), (x0, z)) for b, o in outs.items()}
-    for a, b in zip(grads["numpy"], grads["torch"]):
+    grads = [torch.autograd.grad(o[0].square().sum() + o[1].sum(), (x0, z)) for o in (fused, step)]
+    for a, b in zip(*grads):
         assert torch.allclose(a, b, rtol=1e-3, atol=1e-4 * float(b.abs().max()))
 
 
-def test_an_unknown_chain_backend_is_refused(frozen64):
+def test_the_fused_chain_refuses_tensors_off_the_cpu(frozen64):
     x0, z = _inputs(frozen64, batch=1, steps=2)
-    with pytest.raises(ValueError, match="backend"):
-        fused_decoder_chain(frozen64, x0, z, backend="cuda")
+    with pytest.raises(ValueError, match="CPU"):
+        fused_decoder_chain(frozen64, x0.detach().to("meta"), z.detach().to("meta"))
 
 
 def test_rollout_with_trainable_weights_keeps_weight_gradients():

@@ -14,10 +14,10 @@ The arithmetic is the decoder's own, re-associated:
   Jacobian per rotation, computed batched over all steps after the forward loop.
 So values agree with ``MotionCVAE.decode`` chained step by step up to float rounding (tested).
 
-On CPU the two loops run in NumPy (``backend="numpy"``, the default there): a step is a few matrix-vector
-products on one 1 x 384 row, where torch's per-op dispatch (3-5 us) cost more than the arithmetic and NumPy's is
-about 1 us; the forward of a 44-step chain took 10.7 ms in torch and 4.1 ms in NumPy (fourteenth session,
-throw-away timing). ``backend="torch"`` is the same maths in torch ops, for tensors on other devices.
+Both loops run in NumPy on the tensors' memory (CPU only): a step is a few matrix-vector products on one
+1 x 384 row, where torch's per-op dispatch (3-5 us) cost more than the arithmetic and NumPy's is about 1 us.
+The forward of a 44-step chain took 10.7 ms with torch ops and 4.1 ms in NumPy (fourteenth session, throw-away
+timing); the torch-op version is in the history of this file (commit 7cfc6e1).
 Shapes: x0 (B, F), z (B, T, D) -> features (B, T+1, F) (frame 0 = x0), contact logits (B, T, 2),
 step-plane logit (B, T).
 """
@@ -28,11 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as Fn
 from scipy.special import erf
 
 from ..body.rotations import _EPS as GRAM_SCHMIDT_EPS
-from ..body.rotations import gram_schmidt_jacobian, gram_schmidt_parts
+from ..body.rotations import gram_schmidt_jacobian
 from .model import NUM_CONTACTS, ROT_SPAN, MotionCVAE
 
 
@@ -86,17 +85,8 @@ def pack_decoder(model: MotionCVAE) -> PackedDecoder:
     return packed
 
 
-def _orthonormalise(pre: torch.Tensor) -> torch.Tensor:
-    r6 = pre[..., ROT_SPAN].reshape(*pre.shape[:-1], -1, 6)
-    b1, b2, _, _ = gram_schmidt_parts(r6)
-    out = pre.clone()
-    out[..., ROT_SPAN] = torch.cat([b1, b2], -1).flatten(-2)
-    return out
-
-
 _INV_SQRT2 = 1.0 / math.sqrt(2.0)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
-BACKENDS = ("auto", "numpy", "torch")
 
 
 def _np_gelu(a: np.ndarray) -> np.ndarray:
@@ -175,7 +165,7 @@ def _np_backward(g_feats: np.ndarray, g_out: np.ndarray, pre: np.ndarray, pre_ac
 
 class _FusedDecoderChain(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, x0: torch.Tensor, z: torch.Tensor, packed: PackedDecoder, use_numpy: bool):
+    def forward(ctx, x0: torch.Tensor, z: torch.Tensor, packed: PackedDecoder):
         B, T, _ = z.shape
         F = packed.feature_size
         n_layers = len(packed.state_w)
@@ -183,32 +173,10 @@ class _FusedDecoderChain(torch.autograd.Function):
         latent_in = [torch.addmm(b, z.reshape(B * T, -1), wz.t()).reshape(B, T, -1)
                      for wz, b in zip(packed.latent_w, packed.bias)]
         ctx.packed = packed
-        ctx.use_numpy = use_numpy
-        if use_numpy:
-            feats, out, pre, pre_act = _np_forward(x0.detach().numpy(), [a.numpy() for a in latent_in], packed)
-            out = torch.from_numpy(out)
-            ctx.save_for_backward(torch.from_numpy(pre), *(torch.from_numpy(a) for a in pre_act))
-            return torch.from_numpy(feats), out[..., F:F + NUM_CONTACTS], out[..., F + NUM_CONTACTS]
-        feats = x0.new_empty(B, T + 1, F)
-        feats[:, 0] = x0
-        pre_act = [x0.new_empty(B, T, w.shape[0]) for w in packed.state_w[:-1]]
-        out = x0.new_empty(B, T, packed.state_w[-1].shape[0])
-        pre = x0.new_empty(B, T, F)
-        x = x0
-        for t in range(T):
-            h = (x - packed.feat_mean) / packed.feat_std
-            for k in range(n_layers - 1):
-                a = torch.addmm(latent_in[k][:, t], h, packed.state_w_t[k])
-                pre_act[k][:, t] = a
-                h = Fn.gelu(a)
-            o = torch.addmm(latent_in[-1][:, t], h, packed.state_w_t[-1])
-            out[:, t] = o
-            p = x + packed.delta_mean + packed.delta_std * o[:, :F]
-            pre[:, t] = p
-            x = _orthonormalise(p)
-            feats[:, t + 1] = x
-        ctx.save_for_backward(pre, *pre_act)
-        return feats, out[..., F:F + NUM_CONTACTS], out[..., F + NUM_CONTACTS]
+        feats, out, pre, pre_act = _np_forward(x0.detach().numpy(), [a.numpy() for a in latent_in], packed)
+        out = torch.from_numpy(out)
+        ctx.save_for_backward(torch.from_numpy(pre), *(torch.from_numpy(a) for a in pre_act))
+        return torch.from_numpy(feats), out[..., F:F + NUM_CONTACTS], out[..., F + NUM_CONTACTS]
 
     @staticmethod
     def backward(ctx, g_feats, g_contact, g_plane):
@@ -226,57 +194,29 @@ class _FusedDecoderChain(torch.autograd.Function):
         # everything that does not depend on the carried gradient, batched over the steps
         r6 = pre[..., ROT_SPAN].reshape(B, T, -1, 6)
         jac_t = gram_schmidt_jacobian(r6).transpose(-1, -2).contiguous()  # (B, T, R, 6, 6)
-        if ctx.use_numpy:
-            g_x0, g_pre_act = _np_backward(g_feats.numpy().copy(), g_out.numpy(), pre.numpy(),
-                                           [a.numpy() for a in pre_act], jac_t.numpy(), packed)
-            g_x0 = torch.from_numpy(g_x0)
-            g_pre_act = [torch.from_numpy(a) for a in g_pre_act]
-        else:
-            g_x0, g_pre_act = _torch_backward(g_feats, g_out, pre, pre_act, jac_t, packed)
+        g_x0, g_pre_act = _np_backward(g_feats.numpy().copy(), g_out.numpy(), pre.numpy(),
+                                       [a.numpy() for a in pre_act], jac_t.numpy(), packed)
+        g_x0 = torch.from_numpy(g_x0)
+        g_pre_act = [torch.from_numpy(a) for a in g_pre_act]
         g_z = g_out.reshape(B * T, -1) @ packed.latent_w[-1]
         for k in range(n_layers - 1):
             g_z = g_z + g_pre_act[k].reshape(B * T, -1) @ packed.latent_w[k]
-        return g_x0, g_z.reshape(B, T, -1), None, None
+        return g_x0, g_z.reshape(B, T, -1), None
 
 
-def _torch_backward(g_feats, g_out, pre, pre_act, jac_t, packed: PackedDecoder):
-    """``_np_backward`` in torch ops (tensors on other devices)."""
-    B, T, F = pre.shape
-    n_layers = len(packed.state_w)
-    gelu_slope = [torch.ops.aten.gelu_backward(torch.ones_like(a), a) for a in pre_act]
-    g_pre_act = [torch.empty_like(a) for a in pre_act]
-    carry = pre.new_zeros(B, F)  # dL/dx_t through the steps after t
-    for t in range(T - 1, -1, -1):
-        g = g_feats[:, t + 1] + carry
-        g_rot = (jac_t[:, t] @ g[:, ROT_SPAN].reshape(B, -1, 6, 1)).reshape(B, -1)
-        g_p = g.clone()
-        g_p[:, ROT_SPAN] = g_rot
-        g_out[:, t, :F] = g_p * packed.delta_std
-        g_h = g_out[:, t] @ packed.state_w[-1]
-        for k in range(n_layers - 2, -1, -1):
-            g_a = g_h * gelu_slope[k][:, t]
-            g_pre_act[k][:, t] = g_a
-            g_h = g_a @ packed.state_w[k]
-        carry = g_p + g_h / packed.feat_std  # the residual x_{t-1} -> pre_t, and the first layer's input
-    return g_feats[:, 0] + carry, g_pre_act
-
-
-def fused_decoder_chain(model: MotionCVAE, x0: torch.Tensor, z: torch.Tensor, backend: str = "auto"):
-    """Chain the frozen decoder over latents z (B, T, D) from x0 (B, F).
+def fused_decoder_chain(model: MotionCVAE, x0: torch.Tensor, z: torch.Tensor):
+    """Chain the frozen decoder over latents z (B, T, D) from x0 (B, F), CPU tensors.
 
     Returns features (B, T+1, F) with frame 0 = x0, contact logits (B, T, 2) and step-plane logits (B, T),
-    differentiable with respect to x0 and z (not the weights). Raises if a decoder weight requires grad.
-    ``backend``: "numpy" (CPU tensors only), "torch", or "auto" (numpy on CPU, else torch).
+    differentiable with respect to x0 and z (not the weights). Raises if a decoder weight requires grad or a
+    tensor is not on the CPU (``rollout`` then chains step by step through autograd, on any device).
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend {backend!r}: one of {', '.join(BACKENDS)}")
-    on_cpu = x0.device.type == "cpu" and z.device.type == "cpu"
-    if backend == "numpy" and not on_cpu:
-        raise ValueError("the numpy backend needs CPU tensors")
-    use_numpy = backend == "numpy" or (backend == "auto" and on_cpu)
+    if x0.device.type != "cpu" or z.device.type != "cpu" or model.feat_mean.device.type != "cpu":
+        raise ValueError("fused_decoder_chain runs on the CPU (its loops are NumPy); chain "
+                         "MotionCVAE.decode step by step on other devices")
     if any(p.requires_grad for p in model.decoder.parameters()):
         raise ValueError("fused_decoder_chain needs frozen decoder weights (requires_grad False); "
                          "use MotionCVAE.decode step by step to train")
     if z.shape[1] == 0:
         return x0[:, None], z.new_zeros(z.shape[0], 0, NUM_CONTACTS), z.new_zeros(z.shape[0], 0)
-    return _FusedDecoderChain.apply(x0, z, pack_decoder(model), use_numpy)
+    return _FusedDecoderChain.apply(x0, z, pack_decoder(model))

@@ -68,9 +68,10 @@ def _chain(model: MotionCVAE, x0: torch.Tensor, z: Optional[torch.Tensor], steps
            eps: Optional[torch.Tensor] = None):
     """Decoder chain. Either z (B, T, D) is given, or z_t = mu_p + sigma_p * eps_t is drawn from the prior.
 
-    Given latents and a frozen decoder (the estimator's case), the chain runs as one fused autograd node
-    (``fused_chain``, the same values up to float rounding); otherwise step by step through autograd."""
-    if z is not None and not any(p.requires_grad for p in model.decoder.parameters()):
+    Given latents and a frozen decoder on the CPU (the estimator's case), the chain runs as one fused autograd
+    node (``fused_chain``, the same values up to float rounding); otherwise step by step through autograd."""
+    fusable = x0.device.type == "cpu" and not any(p.requires_grad for p in model.decoder.parameters())
+    if z is not None and fusable:
         feats, cl, pl = fused_decoder_chain(model, x0, z)
         c0, s0 = model.state_head(x0)
         mu_p, logvar_p = model.prior(feats[:, :-1])
