@@ -31,14 +31,16 @@ class EstimatorConfig:
     stance_rule: str = "auto"
     # optimisation
     # dev d1-d10: 60/20 -> 90/30 lowered subject error 105 -> 93 mm at ~1.1x the time (fifth session); 90/30 ->
-    # 120/40 lowered it 68.9 -> 63.7 mm and MPJPE 39.2 -> 35.9 mm at 1.33x the Adam steps (ninth session)
-    iterations: int = 120
-    refine_iterations: int = 40
+    # 120/40 lowered it 68.9 -> 63.7 mm and MPJPE 39.2 -> 35.9 mm at 1.33x the Adam steps (ninth session); 120/40 ->
+    # 240/80 (fourteenth session, paid for by the fused NumPy chain): dev 69.8 -> 63.2 mm, MPJPE 34.5 -> 30.9 mm,
+    # held out h1-h10 77.1 -> 68.2 mm, MPJPE 36.9 -> 31.4 mm
+    iterations: int = 240
+    refine_iterations: int = 80
     cold_start_factor: float = 2.0
     lr: float = 0.02
     camera_lr: float = 0.01
     focal_lr: float = 0.01
-    lr_decay_fraction: float = 0.0
+    lr_decay_fraction: float = 0.0  # 0.5 (to 0.1) at 120/40, dev d1-d10: subject 69.8 -> 73.5 mm, MPJPE 34.5 -> 38.0
     lr_final_factor: float = 0.1
     # loss weights (eq. 5.19 plus the prior and regularisers)
     w_rep: float = 1.0
