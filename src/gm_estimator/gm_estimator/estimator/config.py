@@ -33,7 +33,7 @@ class EstimatorConfig:
     # dev d1-d10: 60/20 -> 90/30 lowered subject error 105 -> 93 mm at ~1.1x the time (fifth session); 90/30 ->
     # 120/40 lowered it 68.9 -> 63.7 mm and MPJPE 39.2 -> 35.9 mm at 1.33x the Adam steps (ninth session); 120/40 ->
     # 240/80 (fourteenth session, paid for by the fused NumPy chain): dev 69.8 -> 63.2 mm, MPJPE 34.5 -> 30.9 mm,
-    # held out h1-h10 77.1 -> 68.2 mm, MPJPE 36.9 -> 31.4 mm
+    # held out h1-h10 77.1 -> 66.9 mm, MPJPE 36.9 -> 31.7 mm
     iterations: int = 240
     refine_iterations: int = 80
     cold_start_factor: float = 2.0
