@@ -45,7 +45,7 @@ class PackedDecoder:
     """
 
     state_w: tuple[torch.Tensor, ...]
-    state_w_t: tuple[torch.Tensor, ...]  # the same, transposed and contiguous (the forward's addmm)
+    state_w_t: tuple[torch.Tensor, ...]  # the same, transposed and contiguous (the forward's row-times-matrix products)
     latent_w: tuple[torch.Tensor, ...]
     bias: tuple[torch.Tensor, ...]
     feat_mean: torch.Tensor  # (F,) the input normalisation, as in MotionCVAE.normalize
@@ -168,7 +168,6 @@ class _FusedDecoderChain(torch.autograd.Function):
     def forward(ctx, x0: torch.Tensor, z: torch.Tensor, packed: PackedDecoder):
         B, T, _ = z.shape
         F = packed.feature_size
-        n_layers = len(packed.state_w)
         # the latent's share of every layer, all steps at once: (B, T, out_k)
         latent_in = [torch.addmm(b, z.reshape(B * T, -1), wz.t()).reshape(B, T, -1)
                      for wz, b in zip(packed.latent_w, packed.bias)]
@@ -194,7 +193,7 @@ class _FusedDecoderChain(torch.autograd.Function):
         # everything that does not depend on the carried gradient, batched over the steps
         r6 = pre[..., ROT_SPAN].reshape(B, T, -1, 6)
         jac_t = gram_schmidt_jacobian(r6).transpose(-1, -2).contiguous()  # (B, T, R, 6, 6)
-        g_x0, g_pre_act = _np_backward(g_feats.numpy().copy(), g_out.numpy(), pre.numpy(),
+        g_x0, g_pre_act = _np_backward(g_feats.numpy(), g_out.numpy(), pre.numpy(),
                                        [a.numpy() for a in pre_act], jac_t.numpy(), packed)
         g_x0 = torch.from_numpy(g_x0)
         g_pre_act = [torch.from_numpy(a) for a in g_pre_act]
