@@ -47,3 +47,28 @@ def test_a_real_step_costs_a_bounded_amount_and_drift_pulls_harder_per_metre():
 
 def test_a_window_shorter_than_the_lag_has_no_term():
     assert float(L.support_plane_loss(_walk(torch.zeros(T))[:LAG], LAG, SCALE)) == 0.0
+
+
+def test_the_welsch_kernel_leaves_a_step_alone_and_still_pulls_a_drift():
+    """With support_kernel "welsch", a 17 cm step (the dev box height) gets next to no pull, where
+    Geman-McClure still pulls it flat at more than 1/50 of its pull on a 5 cm-per-step drift."""
+    def grads(kernel):
+        step_z = torch.where(torch.arange(T) < T // 2, 0.0, 0.17).requires_grad_(True)
+        L.support_plane_loss(_walk(step_z), LAG, SCALE, kernel).backward()
+        drift_z = torch.linspace(0.0, 0.2, T).requires_grad_(True)
+        drift = L.support_plane_loss(_walk(drift_z), LAG, SCALE, kernel)
+        drift.backward()
+        return step_z.grad.abs().max().item(), drift_z.grad.abs().max().item(), drift.item()
+
+    gm_step, gm_drift, _ = grads("geman_mcclure")
+    w_step, w_drift, w_cost = grads("welsch")
+    assert gm_step > gm_drift / 50
+    assert w_step < 1e-4 * w_drift
+    assert w_cost > 0.3 and w_drift > 0.1
+
+
+def test_an_unknown_support_kernel_is_refused():
+    import pytest
+
+    with pytest.raises(ValueError, match="welsch"):
+        L.support_plane_loss(_walk(torch.zeros(T)), LAG, SCALE, "huber")

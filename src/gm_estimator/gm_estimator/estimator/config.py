@@ -17,6 +17,7 @@ VARIANTS: dict[str, dict] = {
 SCHEDULES = ("zero", "constant", "linear")
 STANCE_RULE_CHOICES = ("auto", "lower_foot", "hip_motion")
 STEP_PLANE_LABEL_CHOICES = ("cvae", "geometry", "both")
+SUPPORT_KERNEL_CHOICES = ("geman_mcclure", "welsch")  # robust kernels of losses.support_plane_loss
 
 
 @dataclass
@@ -65,6 +66,7 @@ class EstimatorConfig:
     w_camera_level: float = 100.0  # dev d1-d10 (with w_support 0.3): subject 81.1 -> 75.6 mm, camera 49.4 -> 42.8
     support_lag_frames: int = 15
     support_robust_m: float = 0.03
+    support_kernel: str = "geman_mcclure"
     guess_iterations: int = 30
     robust_scale: float = 0.05
     kinematic_contacts: bool = True
@@ -107,6 +109,8 @@ class EstimatorConfig:
             raise ValueError(f"initial_vfov_deg {self.initial_vfov_deg} outside [1, 170]")
         if self.step_plane_labels not in STEP_PLANE_LABEL_CHOICES:
             raise ValueError(f"step_plane_labels {self.step_plane_labels!r}: one of {', '.join(STEP_PLANE_LABEL_CHOICES)}")
+        if self.support_kernel not in SUPPORT_KERNEL_CHOICES:
+            raise ValueError(f"support_kernel {self.support_kernel!r}: one of {', '.join(SUPPORT_KERNEL_CHOICES)}")
         if not 0.0 <= self.rotation_only_min_fraction <= 1.0:
             raise ValueError(f"rotation_only_min_fraction must be in [0, 1], got {self.rotation_only_min_fraction}")
         if not 0.0 <= self.lr_decay_fraction <= 1.0:
@@ -182,7 +186,9 @@ DESCRIPTIONS: dict[str, str] = {
                               "per-pair bias leaves slow pitch drift nearly free; variants with odometry); 0 = off",
     "w_static_camera": "weight of the camera staying put over pairs odometry found static, per m^2 (variants with odometry)",
     "support_lag_frames": "lag of the support-height and camera-height differences, frames (about one step at 30 Hz)",
-    "support_robust_m": "Geman-McClure scale of the support-height difference, m (steps well above it are free)",
+    "support_robust_m": "robust scale of the support-height difference, m (steps well above it are free)",
+    "support_kernel": "robust kernel of the support term: geman_mcclure or welsch (whose pull on a step well "
+                      "above support_robust_m vanishes)",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
     "kinematic_contacts": "contacts for the skating term and L_S also from the estimate's slow feet, not only the cVAE head",
     "observed_contacts": "the skating term also holds still the stance foot the detections show (the foot moving "

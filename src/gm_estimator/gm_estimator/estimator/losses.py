@@ -13,6 +13,7 @@ import torch
 from ..body.contacts import C_FC, same_plane_streaks, step_plane_labels, step_plane_loss
 from ..body.topology import BLAZEPOSE_INDEX, FOOT_JOINTS, JOINT_INDEX
 from .camera import MIN_DEPTH_M, project, relative_motion, to_camera
+from .config import SUPPORT_KERNEL_CHOICES
 
 L_HIP, R_HIP = BLAZEPOSE_INDEX["left_hip"], BLAZEPOSE_INDEX["right_hip"]
 NECK = JOINT_INDEX["neck"]
@@ -128,7 +129,8 @@ def support_height(joints: torch.Tensor, softmin_m: float = SUPPORT_SOFTMIN_M) -
     return -softmin_m * torch.logsumexp(-z / softmin_m, dim=-1)
 
 
-def support_plane_loss(joints: torch.Tensor, lag_frames: int, robust_m: float) -> torch.Tensor:
+def support_plane_loss(joints: torch.Tensor, lag_frames: int, robust_m: float,
+                       kernel: str = "geman_mcclure") -> torch.Tensor:
     """The ground is piecewise flat: the support height ``support_height`` changes little over
     ``lag_frames`` (about one step) except where the subject steps onto another plane.
 
@@ -136,13 +138,23 @@ def support_plane_loss(joints: torch.Tensor, lag_frames: int, robust_m: float) -
     (a walk tilted by a wrong world up, a body rising on z-traversal noise) stays in the quadratic part
     and is pulled flat, while a real step (d of 10 cm and more for a while) saturates and costs a
     bounded amount. Lagged rather than frame-to-frame so that the heel-to-toe roll within a step,
-    which repeats every step, cancels. Dimensionless mean over the frame pairs (0 if T <= L)."""
+    which repeats every step, cancels. Dimensionless mean over the frame pairs (0 if T <= L).
+
+    kernel: "geman_mcclure" d^2 / (d^2 + s^2), or "welsch" 1 - exp(-d^2 / (2 s^2)). Geman-McClure's pull on a
+    step falls only as s^2 / d^3 (about a third of its peak at a 17 cm step with s = 3 cm) and, summed over
+    the lagged pairs, flattened real steps; Welsch's pull vanishes beyond about 3 s, so a step the
+    estimate already has is left alone while a drift of a few cm per step is pulled flat as before."""
     h = support_height(joints)
     L = int(lag_frames)
     if h.shape[0] <= L or L < 1:
         return h.new_zeros(())
     d2 = (h[L:] - h[:-L]).square()
-    return (d2 / (d2 + robust_m ** 2)).mean()
+    s2 = robust_m ** 2
+    if kernel == "welsch":
+        return (1.0 - torch.exp(-0.5 * d2 / s2)).mean()
+    if kernel == "geman_mcclure":
+        return (d2 / (d2 + s2)).mean()
+    raise ValueError(f"support kernel {kernel!r}: one of {', '.join(SUPPORT_KERNEL_CHOICES)}")
 
 
 def camera_level_loss(centre: torch.Tensor, lag_frames: int, fps: float) -> torch.Tensor:

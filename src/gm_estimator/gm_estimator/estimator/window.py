@@ -376,7 +376,8 @@ class WindowOptimizer:
         if cfg.use_step_planes:
             terms["step_plane"] = L.step_plane_term(j, contact, r.step_plane_prob[0], cfg.step_plane_labels)
         if cfg.w_support > 0:
-            terms["support"] = L.support_plane_loss(j, cfg.support_lag_frames, cfg.support_robust_m)
+            terms["support"] = L.support_plane_loss(j, cfg.support_lag_frames, cfg.support_robust_m,
+                                                     cfg.support_kernel)
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
              "camera_smooth": cfg.w_camera_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane,
              "support": cfg.w_support}
