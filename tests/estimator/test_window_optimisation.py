@@ -87,7 +87,7 @@ def test_gradients_reach_latents_camera_and_focal(model, scene):
     for name in ("z", "x0", "omega", "centre", "log_f", "beta"):
         g = getattr(state, name).grad
         assert g is not None and torch.isfinite(g).all() and g.abs().sum() > 0, name
-    assert {"rep", "pose", "prior", "bias", "step_plane", "upright"} <= set(terms)
+    assert {"rep", "pose", "prior", "bias", "step_plane", "upright", "odometry_orientation"} <= set(terms)
 
 
 def test_fixed_ground_variant_needs_a_model_trained_for_it(model):

@@ -102,7 +102,7 @@ class OdometryParams:
     cache_fundamentals: F of fundamental pairs kept for focal_estimate(), and as many H of homography pairs for
     focal_estimate_rotating() (LRU, independent of release()). rotation_span: a pair's rotation is blended (weight
     wide_weight) with that of the pair (the frame processed rotation_span frames earlier, this frame) where that
-    one is valid (1: the pair's own only, the default; wide_rotation.py says why and what was measured);
+    one is valid (1: the pair's own only; default 8, wide_rotation.py says why and what was measured);
     max_disagreement_deg: a wide rotation further than this from the pair's own is not taken."""
 
     features: FeatureParams = field(default_factory=FeatureParams)

@@ -21,11 +21,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-#: Default frames between the two frames of the wide pair (1: consecutive pairs only, off). Off by default:
-#: with 8 the odometry's own rotations are far better (dev d1-d10: 10.1 -> 2.4 deg chained error after 4.5 s),
-#: but the estimator, tuned against the consecutive pairs, got worse on the held-out bags (README, twelfth
-#: session). Set 8 where the odometry is used alone.
-DEFAULT_ROTATION_SPAN = 1
+#: Default frames between the two frames of the wide pair (1: consecutive pairs only, off). With 8 the
+#: odometry's own rotations are far better (dev d1-d10: 10.1 -> 2.4 deg chained error after 4.5 s, twelfth
+#: session). Off by default until the fifteenth session, when the estimator's chained-orientation term made use
+#: of it: held-out obstacle bags kept their steps (docs/ESTIMATOR_LOG.md, fifteenth session).
+DEFAULT_ROTATION_SPAN = 8
 #: The span measured in the twelfth session.
 WIDE_ROTATION_SPAN = 8
 #: Default largest angle (deg) between the wide-pair and the consecutive rotation of a pair for the wide one

@@ -52,15 +52,23 @@ class EstimatorConfig:
     w_prior: float = 0.03
     w_skate: float = 1000.0  # dev d1-d10 with the camera-level term, 200 / 1000: subject 75.6 / 68.2 mm
     w_step_plane: float = 1.0
-    step_plane_labels: str = "cvae"
+    # cvae -> geometry (fifteenth session, with the chained odometry orientation and w_support 0): the head says
+    # "same plane" across real steps (model card), and with its labels L_S flattened d5's box; dev d1-d10,
+    # L_S off / geometry labels: subject 48.2 / 50.2 mm (flat 50.6 / 45.3, obstacle 46.5 / 53.4)
+    step_plane_labels: str = "geometry"
     w_camera_smooth: float = 500.0
     w_overlap: float = 10.0
     w_focal_prior: float = 0.05
     w_upright: float = 100.0
     w_guess: float = 10.0
-    w_support: float = 0.3  # 1.0 flattened real steps once the camera no longer sank (camera-level term)
+    # 1.0 flattened real steps once the camera no longer sank (camera-level term); 0.3 -> 0 with the chained
+    # odometry orientation (fifteenth session, dev d1-d10 with L_S off): obstacle 67.4 -> 46.5 mm, flat 41.2 -> 50.6 mm
+    w_support: float = 0.0
     w_static_camera: float = 1e4
-    w_odometry_orientation: float = 0.0
+    # 0 -> 1000 with odometry rotation_span 8 (fifteenth session): the camera's pitch follows odometry, so a
+    # step the subject climbs is not absorbed by a pitching camera (dev d5, with w_support 0 and L_S off: pelvis
+    # height error on the box -174 -> -37 mm)
+    w_odometry_orientation: float = 1000.0
     w_rotation_only_camera: float = 0.0
     rotation_only_min_fraction: float = 0.95
     w_camera_level: float = 100.0  # dev d1-d10 (with w_support 0.3): subject 81.1 -> 75.6 mm, camera 49.4 -> 42.8
@@ -174,7 +182,8 @@ DESCRIPTIONS: dict[str, str] = {
     "w_focal_prior": "weight of odometry's self-calibrated focal (per squared std of log f), variants with odometry",
     "w_overlap": "weight of continuity with the previous window on overlapping frames, per m^2",
     "w_guess": "weight of the initial guess (IK fit) the first guess_iterations fit, per m^2",
-    "w_support": "weight of the piecewise-flat ground term on the lagged support height (Geman-McClure); 0 = off",
+    "w_support": "weight of the piecewise-flat ground term on the lagged support height (support_kernel); 0 = off "
+                 "(the default: it flattened real steps)",
     "w_camera_level": "weight of the camera's vertical speed over support_lag_frames, per (m/s)^2: a handheld or "
                       "robot camera keeps its height (fixes the tilt gauge); 0 = off (drones, cranes)",
     "w_rotation_only_camera": "weight of the camera's squared speed (per (m/frame)^2) in windows where odometry saw no "

@@ -373,7 +373,7 @@ class WindowOptimizer:
         terms["camera_smooth"] = L.camera_smoothness_loss(R_wc, s.centre)
         terms["overlap"] = L.overlap_loss(j, s.centre, s.prev_joints, s.prev_centre)
         terms["upright"] = L.upright_loss(j)
-        if cfg.use_step_planes:
+        if cfg.use_step_planes and cfg.w_step_plane > 0:
             terms["step_plane"] = L.step_plane_term(j, contact, r.step_plane_prob[0], cfg.step_plane_labels)
         if cfg.w_support > 0:
             terms["support"] = L.support_plane_loss(j, cfg.support_lag_frames, cfg.support_robust_m,
