@@ -211,7 +211,8 @@ def main(argv=None) -> int:
     ap.add_argument("--variant", default="complete", choices=tuple(VARIANTS))
     ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE", help="estimator parameter")
     ap.add_argument("--odometry-set", action="append", default=[], metavar="PARAM=VALUE",
-                    help=f"odometry parameter, one of {', '.join(ODOMETRY_SETTABLE)} (e.g. rotation_span=8)")
+                    help=f"odometry parameter, one of {', '.join(ODOMETRY_SETTABLE)} "
+                         "(e.g. rotation_span=1: consecutive pairs only)")
     ap.add_argument("--weights", help="cVAE weights (default: shipped)")
     ap.add_argument("--json", help="write a summary (and scores, with ground truth) here")
     ap.add_argument("--no-progress", action="store_true")
