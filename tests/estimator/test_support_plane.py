@@ -1,5 +1,6 @@
 """The piecewise-flat ground term on the support height (estimator/losses.py; complements L_S of
 thesis 5.4.2, eq. 5.13, where the step-plane labels are unreliable)."""
+import pytest
 import torch
 
 from gm_estimator.body.topology import FOOT_JOINTS
@@ -68,7 +69,5 @@ def test_the_welsch_kernel_leaves_a_step_alone_and_still_pulls_a_drift():
 
 
 def test_an_unknown_support_kernel_is_refused():
-    import pytest
-
     with pytest.raises(ValueError, match="welsch"):
         L.support_plane_loss(_walk(torch.zeros(T)), LAG, SCALE, "huber")

@@ -195,7 +195,8 @@ DESCRIPTIONS: dict[str, str] = {
                               "per-pair bias leaves slow pitch drift nearly free; variants with odometry); 0 = off",
     "w_static_camera": "weight of the camera staying put over pairs odometry found static, per m^2 (variants with odometry)",
     "support_lag_frames": "lag of the support-height and camera-height differences, frames (about one step at 30 Hz)",
-    "support_robust_m": "robust scale of the support-height difference, m (steps well above it are free)",
+    "support_robust_m": "robust scale of the support-height difference, m (steps well above it cost a bounded "
+                        "amount)",
     "support_kernel": "robust kernel of the support term: geman_mcclure or welsch (whose pull on a step well "
                       "above support_robust_m vanishes)",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",

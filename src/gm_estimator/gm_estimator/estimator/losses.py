@@ -141,9 +141,10 @@ def support_plane_loss(joints: torch.Tensor, lag_frames: int, robust_m: float,
     which repeats every step, cancels. Dimensionless mean over the frame pairs (0 if T <= L).
 
     kernel: "geman_mcclure" d^2 / (d^2 + s^2), or "welsch" 1 - exp(-d^2 / (2 s^2)). Geman-McClure's pull on a
-    step falls only as s^2 / d^3 (about a third of its peak at a 17 cm step with s = 3 cm) and, summed over
-    the lagged pairs, flattened real steps; Welsch's pull vanishes beyond about 3 s, so a step the
-    estimate already has is left alone while a drift of a few cm per step is pulled flat as before."""
+    step falls only as 2 s^2 / d^3 (at a 17 cm step with s = 3 cm about 1/60 of its peak, but never zero);
+    Welsch's pull vanishes beyond about 3 s, so it leaves a full step alone and pulls a drift of a few cm per
+    step flat as before. Both still flattened real steps in the estimator (a step in the making is small
+    first), which is why the term is off by default (docs/ESTIMATOR_LOG.md, fifteenth session)."""
     h = support_height(joints)
     L = int(lag_frames)
     if h.shape[0] <= L or L < 1:
