@@ -119,3 +119,26 @@ def test_match_by_frame_index():
         metrics.match_by_frame_index(est_idx, gt_idx, duplicates="error")
     with pytest.raises(ValueError):
         metrics.match_by_frame_index([1], [1, 1])
+
+
+def test_split_by_view_separates_depth_lateral_and_vertical_errors():
+    """A camera at the origin, subjects along +x and +y: the same world offset is depth for one and lateral
+    for the other; vertical is world z; signs as documented (depth + = too far, lateral + = camera's left)."""
+    cam = np.zeros((2, 3))
+    gt = np.array([[3.0, 0.0, 0.9], [0.0, 4.0, 0.9]])
+    est = gt + np.array([[0.05, 0.0, -0.02], [0.05, 0.0, 0.01]])
+    split = metrics.split_by_view(est, gt, cam)
+    np.testing.assert_allclose(split.depth_mm, [50.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(split.lateral_mm, [0.0, -50.0], atol=1e-9)  # +x is the right of a camera facing +y
+    np.testing.assert_allclose(split.vertical_mm, [-20.0, 10.0], atol=1e-9)
+    np.testing.assert_allclose(split.distance_m, [3.0, 4.0])
+
+
+def test_split_by_view_without_a_line_of_sight_is_nan():
+    """A camera straight above the subject has no horizontal ray: depth and lateral are NaN, vertical is kept."""
+    gt = np.array([[1.0, 1.0, 0.9]])
+    split = metrics.split_by_view(gt + 0.01, gt, np.array([[1.0, 1.0, 2.0]]))
+    assert np.isnan(split.depth_mm[0]) and np.isnan(split.lateral_mm[0])
+    assert split.vertical_mm[0] == pytest.approx(10.0)
+    with pytest.raises(ValueError, match="three"):
+        metrics.split_by_view(gt, gt[:, :2], gt)

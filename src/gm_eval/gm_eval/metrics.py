@@ -35,6 +35,9 @@ MIN_FRAMES_SIMILARITY = 3
 MIN_FRAMES_MPJPE = 1
 """The MPJPE scale fit is defined from a single frame."""
 
+MIN_RAY_M = 1e-3
+"""split_by_view: a camera horizontally closer than this to the subject gives no line of sight."""
+
 ZERO_VARIANCE_M2 = 1e-12
 """Mean squared spread (m^2) under which a path counts as a single point: its scale is undefined."""
 
@@ -249,6 +252,44 @@ def root_relative_mpjpe(est_joints, gt_joints, root: int = ROOT_JOINT) -> MpjpeR
     return MpjpeResult(error_mm=float(per_joint[valid].mean()), per_frame_mm=per_frame,
                        aligned=aligned, gt_centred=g, scale=s,
                        frames_used=n_valid, frames_dropped=len(est) - n_valid)
+
+
+@dataclass
+class ViewSplit:
+    """An aligned subject error split by the true line of sight (:func:`split_by_view`), mm, per frame (T,).
+
+    depth: signed, along the horizontal ray from the true camera centre to the true root (+ = too far);
+    lateral: signed, horizontal and across that ray (+ = to the camera's left, i.e. counter-clockwise seen from
+    above); vertical: signed, world z. NaN where a row had NaN. distance_m: the ray's horizontal length (T,).
+    """
+
+    depth_mm: np.ndarray
+    lateral_mm: np.ndarray
+    vertical_mm: np.ndarray
+    distance_m: np.ndarray
+
+
+def split_by_view(aligned_root, gt_root, gt_camera_centres) -> ViewSplit:
+    """Split an aligned root error (e.g. ``subject_position_error(...).aligned - gt_root``) into depth,
+    lateral and vertical parts with respect to the true camera, so that a depth error (the subject's size
+    in the image, the focal length) can be told from an error across the view (the camera's heading).
+
+    aligned_root, gt_root, gt_camera_centres: (T, 3) metres, world z up, frames matched. A frame whose camera
+    is horizontally within 1 mm of the subject has no ray and gets NaN depth and lateral parts.
+    """
+    a = np.asarray(aligned_root, dtype=float)
+    g = np.asarray(gt_root, dtype=float)
+    c = np.asarray(gt_camera_centres, dtype=float)
+    if not (a.shape == g.shape == c.shape) or a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"split_by_view: need three (T, 3) arrays, got {a.shape}, {g.shape}, {c.shape}")
+    ray = (g - c)[:, :2]
+    dist = np.linalg.norm(ray, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(dist[:, None] > MIN_RAY_M, ray / dist[:, None], np.nan)
+    d = (a - g) * M_TO_MM
+    depth = d[:, 0] * u[:, 0] + d[:, 1] * u[:, 1]
+    lateral = -d[:, 0] * u[:, 1] + d[:, 1] * u[:, 0]
+    return ViewSplit(depth_mm=depth, lateral_mm=lateral, vertical_mm=d[:, 2], distance_m=dist)
 
 
 def match_by_frame_index(est_idx, gt_idx, duplicates: str = "last") -> tuple[np.ndarray, np.ndarray]:
