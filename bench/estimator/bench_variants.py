@@ -33,13 +33,19 @@ def _run(cmd: list[str], log: Path) -> int:
         return subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT)
 
 
-def make_bag(out: Path, terrain: str, path: str, vfov: float, seed: int, duration: float) -> Path:
-    bag = out / "bags" / f"{terrain}_{path}_{int(vfov)}_{seed}"
+def make_bag(out: Path, terrain: str, path: str, vfov: float, seed: int, duration: float,
+             motion: Path | None = None) -> Path:
+    """gm-synth bag DIR/bags/NAME (procedural motion, or the BVH clip ``motion``, whose name then leads NAME)
+    and its recorded detections and odometry NAME.run (``gm-run --variant odometry``); both cached."""
+    lead = motion.stem if motion is not None else terrain
+    bag = out / "bags" / f"{lead}_{path}_{int(vfov)}_{seed}"
     if not bag.exists():
         tmp = bag.with_name(bag.name + ".partial")
         subprocess.run(["rm", "-rf", str(tmp)])
+        extra = ["--motion", str(motion)] if motion is not None else []
         code = _run([str(BIN / "gm-synth"), "--terrain", terrain, "--path", path, "--vfov", str(vfov), "--seed",
-                     str(seed), "--duration", str(duration), "--out", str(tmp)], out / "logs" / f"{bag.name}.synth.log")
+                     str(seed), "--duration", str(duration), "--out", str(tmp)] + extra,
+                    out / "logs" / f"{bag.name}.synth.log")
         if code != 0:
             raise RuntimeError(f"gm-synth failed for {bag.name}")
         tmp.rename(bag)

@@ -10,6 +10,11 @@ runs the variant with the given overrides on each bag (``--jobs`` at a time; the
 deterministic, so a setting needs one run), and the script prints a per-bag table with the means and
 writes DIR/TAG.json and DIR/TAG.md. Runs are cached by tag, so a repeated command only re-prints.
 
+``--split mocap`` builds fourteen bags from real motion capture instead (``MOCAP_BAGS``, m1-m14): every clip of
+the cVAE's validation subjects 07 (walks, flat) and 36 (walks on uneven terrain, obstacle), up to 10 s each, with
+path types and FoVs cycled over the clips (``--mocap``: the clip folder, default ../shared/data/mocap). These
+are the bags issue 8's targets are defined on; the dev and held-out bags use gm-synth's procedural walks.
+
 ``--split heldout`` builds the same ten kinds of bag from seeds 111-120 (``HELDOUT_BAGS``, h1-h10),
 which no default was chosen on: choose a setting on dev, then confirm it there. The four held-out bags
 of ``bench_variants.py`` (seeds 100-101, lateral90 and follow-fast at 90 deg only) are disjoint from
@@ -48,16 +53,45 @@ DEV_BAGS = {
 HELDOUT_SEED_OFFSET = 100
 HELDOUT_BAGS = {f"h{n[1:]}": (terrain, path, vfov, seed + HELDOUT_SEED_OFFSET)
                 for n, (terrain, path, vfov, seed) in DEV_BAGS.items()}
-SPLITS = {"dev": DEV_BAGS, "heldout": HELDOUT_BAGS}
+MOCAP_CLIPS = {f"m{i + 1}": clip for i, clip in enumerate(
+    [f"07_{k:02d}" for k in range(1, 13)] + ["36_01", "36_28"])}
+"""The real mocap clips of the cVAE's validation subjects (gm_estimator.data.corpus.DEFAULT_VAL_SUBJECTS: 07 walks,
+36 walks on uneven terrain), never trained on: the issue's "clips of subjects not in the cVAE's training set"."""
+MOCAP_PATHS = ("lateral90", "lateral45", "radial", "follow-fast", "follow-slow-fade")
+MOCAP_VFOVS = (71.0, 90.0, 103.0, 115.0)
+MOCAP_SEED_OFFSET = 200
+MOCAP_DURATION_S = 10.0
+"""Longest stretch of a clip a mocap bag holds (the 07 clips are 2.2-4.3 s, 36_01 4.7 s, 36_28 19.9 s)."""
+MOCAP_BAGS = {n: ("obstacle" if clip.startswith("36") else "flat", MOCAP_PATHS[i % len(MOCAP_PATHS)],
+                  MOCAP_VFOVS[i % len(MOCAP_VFOVS)], MOCAP_SEED_OFFSET + i + 1)
+              for i, (n, clip) in enumerate(MOCAP_CLIPS.items())}
+"""name: (terrain, path, vertical FoV deg, seed); each clip gets one path type and FoV, cycling through both.
+The terrain is the clip's own (gm-synth puts boxes where its feet step up): flat for 07, obstacle for 36."""
+DEFAULT_MOCAP_DIR = Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap"
+SPLITS = {"dev": DEV_BAGS, "heldout": HELDOUT_BAGS, "mocap": MOCAP_BAGS}
 
 
-def build(out: Path, names: list[str], jobs: int = 2, split: dict = DEV_BAGS) -> dict[str, Path]:
+def find_clip(mocap_dir: Path, clip: str) -> Path:
+    """The BVH file of a clip name (e.g. 07_01) under ``mocap_dir``, searched recursively."""
+    hits = sorted(mocap_dir.rglob(f"{clip}.bvh"))
+    if not hits:
+        raise SystemExit(f"--mocap {mocap_dir}: no {clip}.bvh under it (the mocap split needs the real clips of "
+                         f"subjects 07 and 36)")
+    return hits[0]
+
+
+def build(out: Path, names: list[str], jobs: int = 2, split: dict = DEV_BAGS,
+          mocap_dir: Path = DEFAULT_MOCAP_DIR) -> dict[str, Path]:
     """gm-synth + the odometry run of each named bag of ``split`` (cached), ``jobs`` at a time."""
     for d in ("bags", "runs", "logs"):
         (out / d).mkdir(parents=True, exist_ok=True)
 
     def one(n: str) -> Path:
         terrain, path, vfov, seed = split[n]
+        if split is MOCAP_BAGS:
+            # gm-synth takes any obstacle kind for a clip and builds the clip's own boxes
+            return make_bag(out, "flat" if terrain == "flat" else "single-step", path, vfov, seed,
+                            MOCAP_DURATION_S, motion=find_clip(mocap_dir, MOCAP_CLIPS[n]))
         return make_bag(out, terrain, path, vfov, seed, DEV_DURATION_S)
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
@@ -110,7 +144,9 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], help="estimator override PARAM=VALUE; "
                     "odometry.PARAM=VALUE overrides the odometry (gm-estimate --odometry-set)")
     ap.add_argument("--weights", default=None, help="cVAE weights (default: the shipped ones)")
-    ap.add_argument("--split", choices=sorted(SPLITS), default="dev", help="dev (d1-d10) or heldout (h1-h10)")
+    ap.add_argument("--split", choices=sorted(SPLITS), default="dev",
+                    help="dev (d1-d10), heldout (h1-h10), or mocap (m1-m14: real clips of held-out subjects)")
+    ap.add_argument("--mocap", default=str(DEFAULT_MOCAP_DIR), help="folder of the BVH clips (--split mocap)")
     ap.add_argument("--bags", default="", help="subset, e.g. d1,d4 (default: all of the split)")
     ap.add_argument("--jobs", type=int, default=2, help="gm-estimate processes at a time")
     a = ap.parse_args(argv)
@@ -123,7 +159,7 @@ def main(argv=None) -> int:
         ap.error(f"unknown {a.split} bags {unknown}; known: {', '.join(split)}")
     out = Path(a.out)
     t0 = time.time()
-    bags = build(out, names, a.jobs, split)
+    bags = build(out, names, a.jobs, split, Path(a.mocap))
     print(f"{a.split} bags ready in {out / 'bags'} ({time.time() - t0:.0f} s)", flush=True)
     tag = f".{a.tag}" if a.tag else ""
 

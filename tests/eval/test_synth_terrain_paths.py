@@ -127,3 +127,38 @@ def test_roll_and_shake_stay_small_for_any_clip_length(T):
             P = camera_path(kind, root, seed=seed)
             # Roll: the camera's x axis stays close to horizontal.
             assert np.abs(P[:, 2, 0]).max() < np.sin(np.radians(4.0)), (kind, seed)
+
+
+def _tilted(feet, grade):
+    """feet with z raised by grade * (distance along the walk)."""
+    out = feet.copy()
+    walk = feet[-1, :, :2].mean(0) - feet[0, :, :2].mean(0)
+    u = walk / np.linalg.norm(walk)
+    out[..., 2] += grade * (feet[..., :2] @ u)
+    return out
+
+
+def test_floor_tilt_levels_a_capture_floor_that_rises_along_the_walk():
+    """CMU subject 07's floor rises ~2 cm per metre: fitted and undone, the walk is on one level again."""
+    feet, contact = stepping_feet()
+    tilted = _tilted(feet, 0.02)
+    assert tr.terrain_from_contacts(tilted, contact).boxes  # read as steps before levelling
+    R, tilt = tr.floor_tilt(tilted, contact)
+    assert tilt == pytest.approx(np.degrees(np.arctan(0.02)), abs=0.02)
+    levelled = tilted @ R.T
+    assert tr.terrain_from_contacts(levelled, contact).kind == "flat"
+    assert tr.floor_tilt(levelled, contact)[1] < 0.01
+
+
+def test_floor_tilt_ignores_the_stances_on_a_step():
+    """A level walk with two raised stances has no tilt: the step's contacts are dropped from the fit."""
+    feet, contact = stepping_feet(raised=(3, 4))
+    assert tr.floor_tilt(feet, contact)[1] < 0.05
+
+
+def test_floor_tilt_of_a_clip_that_stands_still_is_none():
+    """No walking direction: the identity and zero tilt."""
+    feet, contact = stepping_feet()
+    still = np.repeat(feet[:1], len(feet), axis=0)
+    R, tilt = tr.floor_tilt(still, contact)
+    assert tilt == 0.0 and np.array_equal(R, np.eye(3))

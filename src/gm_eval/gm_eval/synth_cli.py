@@ -96,8 +96,17 @@ def bvh_motion(path: str, terrain_kind: str, duration_s: float, fps: float) -> S
         raise SynthError(f"{path}: cannot use this clip ({exc})") from None
     n = min(motion.num_frames, int(round(duration_s * fps)))
     joints = motion.joints[:n]
-    # Put the ground under the lowest stance so terrain and motion agree.
+    root_rot = motion.local_rot[:n, 0]
     labels = detect_contacts(joints, fps=fps)
+    # A capture floor that is not level would read as steps: level it first (a rotation about a
+    # horizontal axis through the clip's start; a steeper fit is left alone as real terrain).
+    R, tilt = terrain_mod.floor_tilt(joints[:, list(FOOT_JOINTS)], labels.in_contact)
+    if 0.0 < tilt <= terrain_mod.MAX_FLOOR_TILT_DEG:
+        origin = joints[0, 0] * np.array([1.0, 1.0, 0.0])
+        joints = (joints - origin) @ R.T + origin
+        root_rot = R @ root_rot
+        print(f"gm-synth: {path}: levelled a capture floor tilted by {tilt:.2f} deg", file=sys.stderr)
+    # Put the ground under the lowest stance so terrain and motion agree.
     feet = joints[:, list(FOOT_JOINTS)]
     scene = terrain_mod.terrain_from_contacts(feet, labels.in_contact, ground_height=0.0)
     if terrain_kind != "flat" and not scene.boxes:
@@ -105,7 +114,7 @@ def bvh_motion(path: str, terrain_kind: str, duration_s: float, fps: float) -> S
               file=sys.stderr)
     if terrain_kind == "flat" and scene.boxes:
         raise SynthError(f"{path}: the motion steps onto obstacles; flat terrain would put feet in the air")
-    return SceneMotion(joints, motion.local_rot[:n, 0], motion.beta, float(motion.height_m),
+    return SceneMotion(joints, root_rot, motion.beta, float(motion.height_m),
                        motion.name or path, scene)
 
 

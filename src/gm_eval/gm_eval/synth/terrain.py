@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from gm_estimator.geometry import Box
@@ -91,6 +92,51 @@ def _walking_yaw(feet_xy: np.ndarray, lo: int, hi: int, fallback: float) -> floa
     if np.linalg.norm(d) < 0.1:  # standing still: the local direction is meaningless
         return fallback
     return float(np.arctan2(d[1], d[0]))
+
+
+MAX_FLOOR_TILT_DEG = 2.0
+"""A fitted floor steeper than this is taken for real terrain, not for a mis-levelled capture floor (CMU's is
+off by about 1 deg: subjects 07 and 36)."""
+MIN_WALK_FOR_TILT_M = 0.5
+"""floor_tilt: a clip whose feet move less than this has no direction along which to fit a slope."""
+FLOOR_FIT_ROUNDS = 3
+"""floor_tilt: least-squares rounds, each dropping the contacts above the last round's fit (steps)."""
+
+
+def floor_tilt(foot_positions, foot_contact, step_tolerance: float = DEFAULT_STEP_TOLERANCE_M
+               ) -> tuple[np.ndarray, float]:
+    """The rotation that levels a capture floor that rises along the walk, and its tilt in degrees.
+
+    foot_positions: (T, 2, 3) left/right foot joints, metres, world (z up); foot_contact: (T, 2) bool.
+    The contact heights are fitted as z = a s + c_foot by least squares, s the distance along the walk (the
+    feet's mean displacement from the first to the last frame), one intercept per foot (each foot joint has
+    its own height above its sole). Across the walk the slope is not fitted: the two feet's offsets hide it.
+    Each of FLOOR_FIT_ROUNDS rounds drops the contacts more than step_tolerance / 2 above the last fit
+    (stances on a step). Returns (R (3, 3), tilt_deg): R tilts the fitted line level (a rotation about the
+    horizontal axis across the walk); the identity with tilt 0 for a walk shorter than 0.5 m or too few
+    contacts. Example: CMU subject 07's walks rise 1-2 cm per metre, which read as a slab on level ground.
+    """
+    feet = np.asarray(foot_positions, dtype=float)
+    contact = np.asarray(foot_contact, dtype=bool)
+    t_idx, f_idx = np.nonzero(contact)
+    mean_xy = feet[:, :, :2].mean(axis=1)
+    walk = mean_xy[-1] - mean_xy[0]
+    if len(t_idx) < 4 or np.linalg.norm(walk) < MIN_WALK_FOR_TILT_M:
+        return np.eye(3), 0.0
+    u = walk / np.linalg.norm(walk)
+    p = feet[t_idx, f_idx]
+    A = np.column_stack([p[:, :2] @ u, f_idx == 0, f_idx == 1]).astype(float)
+    keep = np.ones(len(p), dtype=bool)
+    coef = np.zeros(3)
+    for _ in range(FLOOR_FIT_ROUNDS):
+        if keep.sum() < 4 or np.linalg.matrix_rank(A[keep]) < 3:
+            break
+        coef, *_ = np.linalg.lstsq(A[keep], p[keep, 2], rcond=None)
+        keep = p[:, 2] - A @ coef < 0.5 * step_tolerance  # steps lie above the floor, never below it
+    tilt = float(np.degrees(np.arctan(coef[0])))
+    axis = np.array([-u[1], u[0], 0.0])  # horizontal, across the walk: a positive turn lowers the far end
+    R, _ = cv2.Rodrigues(axis * np.radians(tilt))
+    return R, abs(tilt)
 
 
 def terrain_from_contacts(foot_positions, foot_contact, ground_height: float = 0.0,
