@@ -142,20 +142,21 @@ def plot(rows: dict[str, dict], path: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--root", required=True, help="dev_set.py folder (bags/ and runs/)")
-    ap.add_argument("--tag", required=True, help="the runs' tag")
+    ap.add_argument("--tag", default="", help="the runs' tag (dev_set.py --tag; none for the defaults)")
     ap.add_argument("--variant", default="complete")
     ap.add_argument("--bags", default=None, help="comma-separated bag names (default: every run of the tag)")
     ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
     ap.add_argument("--plot", default=None, help="write the per-run plots to this PNG")
     a = ap.parse_args(argv)
     root = Path(a.root)
-    runs = sorted(glob.glob(str(root / "runs" / f"*.{a.variant}.{a.tag}")))
+    suffix = f".{a.variant}" + (f".{a.tag}" if a.tag else "")
+    runs = sorted(glob.glob(str(root / "runs" / f"*{suffix}")))
     runs = [Path(r) for r in runs if not r.endswith(".json")]
     if a.bags:
         wanted = set(a.bags.split(","))
         runs = [r for r in runs if r.name.split(".")[0] in wanted]
     if not runs:
-        raise SystemExit(f"no runs {root}/runs/*.{a.variant}.{a.tag}")
+        raise SystemExit(f"no runs {root}/runs/*{suffix}")
     rows = {r.name.split(".")[0]: run_row(root / "bags" / r.name.split(".")[0], r) for r in runs}
     text = f"`python bench/estimator/error_split.py --root {a.root} --tag {a.tag} --variant {a.variant}`\n\n" + table(rows)
     print(text)
