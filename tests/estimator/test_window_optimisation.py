@@ -7,7 +7,8 @@ import torch
 from gm_estimator.cvae.rollout import load_pretrained
 from gm_estimator.estimator.config import EstimatorConfig
 from gm_estimator.estimator.observations import WindowObservations
-from gm_estimator.estimator.sliding import SlidingWindowEstimator
+from gm_estimator.estimator.sliding import (FOCAL_PRIOR_MIN_PAIRS, WEAK_FOCAL_PRIOR_MIN_REL_STD, SlidingWindowEstimator,
+                                            focal_prior_rel_std)
 from gm_estimator.estimator.window import WindowOdometry, WindowOptimizer, pass_lr_factor
 from gm_estimator.geometry import focal_from_vfov
 from gm_eval.metrics import camera_path_error, subject_position_error
@@ -153,6 +154,45 @@ def test_a_cold_window_waits_a_bounded_time_for_the_focal_self_calibration(model
         assert ran_at == (14 if with_prior else 17)
         # one Adam step moves log f by about focal_lr (1 %): the window starts from the prior, or the default
         assert out[0].focal_px == pytest.approx(500.0 if with_prior else default_focal, rel=0.03)
+
+
+def test_a_weak_focal_prior_does_not_end_the_wait_but_is_used_when_it_ends(model):
+    """A self-calibration from 2-4 frame pairs (short clips) is a weak prior: the cold window still waits its
+    cold_focal_wait_frames for a better one, then starts from it rather than from initial_vfov_deg."""
+    frames, deltas, _ = walk_scene(30, seed=1)
+    cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=12, stride_frames=8, iterations=1,
+                                      refine_iterations=0, max_refinements=0, cold_focal_wait_frames=6)
+    out = []
+    est = SlidingWindowEstimator(model, cfg, None, out.append, None)
+    for d in deltas:
+        est.add_delta(d)
+    ran_at = None
+    for k, f in enumerate(frames):
+        if k == 12:
+            est.set_focal_prior(500.0, 0.02, pairs_used=2)
+        est.add_frame(f)
+        if ran_at is None and est.reports:
+            ran_at = k
+    assert ran_at == 17  # the full wait, as without a prior
+    assert out[0].focal_px == pytest.approx(500.0, rel=0.03)
+    assert est.optimizer.focal_prior == (500.0, WEAK_FOCAL_PRIOR_MIN_REL_STD)  # its 2 % is not trusted
+
+
+def test_focal_priors_by_the_pairs_behind_them(model):
+    """Enough pairs: odometry's own std; 2-4 pairs: at least WEAK_FOCAL_PRIOR_MIN_REL_STD; 1 pair, or a std
+    over FOCAL_PRIOR_MAX_REL_STD: none. A weak estimate never replaces one from enough pairs."""
+    assert focal_prior_rel_std(500.0, 0.05, FOCAL_PRIOR_MIN_PAIRS) == 0.05
+    assert focal_prior_rel_std(500.0, 0.05, 3) == WEAK_FOCAL_PRIOR_MIN_REL_STD
+    assert focal_prior_rel_std(500.0, 0.3, 3) == 0.3
+    assert focal_prior_rel_std(500.0, 0.05, 1) is None
+    assert focal_prior_rel_std(500.0, 0.6, 50) is None
+    assert focal_prior_rel_std(float("nan"), 0.05, 50) is None
+    est = SlidingWindowEstimator(model, EstimatorConfig.for_variant("complete"), None, None, None)
+    est.set_focal_prior(600.0, 0.05, pairs_used=10)
+    est.set_focal_prior(400.0, 0.05, pairs_used=2)
+    assert est.optimizer.focal_prior == (600.0, 0.05)
+    est.set_focal_prior(550.0, 0.04, pairs_used=12)
+    assert est.optimizer.focal_prior == (550.0, 0.04)
 
 
 def test_refinement_sends_growing_biases_and_uses_the_answers(model):

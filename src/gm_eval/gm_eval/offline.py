@@ -138,7 +138,7 @@ def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | Non
                 if d is not None:
                     est.add_delta(_core_delta(d))
                 if fe is not None and usable_focal(fe):
-                    est.set_focal_prior(fe.focal_px, fe.rel_std)
+                    est.set_focal_prior(fe.focal_px, fe.rel_std, fe.pairs_used)
             if k in by_index:
                 est.add_frame(by_index[k])
     est.finish()

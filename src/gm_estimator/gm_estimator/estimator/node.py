@@ -230,7 +230,7 @@ class EstimatorNode(Node):
 
     def _on_focal(self, msg):
         if focal_usable_as_prior(msg.focal_px, msg.rel_std, msg.pairs_used):
-            self.work.put(("focal", (float(msg.focal_px), float(msg.rel_std))))
+            self.work.put(("focal", (float(msg.focal_px), float(msg.rel_std), int(msg.pairs_used))))
 
     def _on_camera_info(self, msg):
         f = float(msg.k[0])

@@ -94,13 +94,38 @@ class WindowReport:
 
 FOCAL_PRIOR_MAX_REL_STD = 0.5
 FOCAL_PRIOR_MIN_PAIRS = 5
+WEAK_FOCAL_PRIOR_MIN_PAIRS = 2
+"""From this many frame pairs (and below FOCAL_PRIOR_MIN_PAIRS) a self-calibration is a *weak* prior: on short
+clips (CMU 07's 2-4 s walks at 115 deg) odometry's first estimates rest on 2-4 pairs, are often right (116.4
+against a true 115 deg), and without them the focal stays at initial_vfov_deg (80 deg, 34 deg off)."""
+WEAK_FOCAL_PRIOR_MIN_REL_STD = 0.15
+"""A weak prior's relative std is at least this: with under BOOTSTRAP_MIN_PAIRS pairs odometry's own std has
+no bootstrap behind it, so it is not trusted below 15 %."""
+
+
+def focal_prior_rel_std(focal_px: float, rel_std: float, pairs_used: int) -> Optional[float]:
+    """The relative std with which an odometry focal self-calibration enters the estimator as a prior
+    (its weight is 1 / rel_std^2), or None when it is not worth one: not finite, hopelessly uncertain, or
+    from fewer than WEAK_FOCAL_PRIOR_MIN_PAIRS pairs. Below FOCAL_PRIOR_MIN_PAIRS the std is raised to
+    WEAK_FOCAL_PRIOR_MIN_REL_STD (a weak prior, :func:`is_weak_focal_prior`)."""
+    if not (math.isfinite(focal_px) and focal_px > 0 and math.isfinite(rel_std) and rel_std <= FOCAL_PRIOR_MAX_REL_STD):
+        return None
+    if int(pairs_used) >= FOCAL_PRIOR_MIN_PAIRS:
+        return float(rel_std)
+    if int(pairs_used) >= WEAK_FOCAL_PRIOR_MIN_PAIRS:
+        return max(float(rel_std), WEAK_FOCAL_PRIOR_MIN_REL_STD)
+    return None
+
+
+def is_weak_focal_prior(pairs_used: int) -> bool:
+    """A usable self-calibration from fewer than FOCAL_PRIOR_MIN_PAIRS pairs: it does not end a cold window's
+    wait for a better one, and never replaces a prior from enough pairs."""
+    return int(pairs_used) < FOCAL_PRIOR_MIN_PAIRS
 
 
 def focal_usable_as_prior(focal_px: float, rel_std: float, pairs_used: int) -> bool:
-    """Whether an odometry focal self-calibration is worth a prior (its weight is 1 / rel_std^2, so an
-    uncertain one pulls little): finite, from enough frame pairs, not hopelessly uncertain."""
-    return (math.isfinite(focal_px) and focal_px > 0 and math.isfinite(rel_std)
-            and rel_std <= FOCAL_PRIOR_MAX_REL_STD and int(pairs_used) >= FOCAL_PRIOR_MIN_PAIRS)
+    """Whether an odometry focal self-calibration is worth a prior, weak or not (:func:`focal_prior_rel_std`)."""
+    return focal_prior_rel_std(focal_px, rel_std, pairs_used) is not None
 
 
 RequestFn = Callable[[BiasRequest], Optional[Sequence[OdometryDelta]]]
@@ -129,12 +154,21 @@ class SlidingWindowEstimator:
         self.window_id = 0
         self.restart = True
         self.reports: list[WindowReport] = []
+        self.focal_prior_weak = False  # the focal prior rests on too few pairs (set_focal_prior)
 
-    def set_focal_prior(self, focal_px: float, rel_std: float) -> None:
-        """Odometry's well-posed focal self-calibration: the next windows start from it and keep near it
-        (variants with odometry only; others ignore it, as they ignore odometry)."""
-        if self.config.use_odometry and focal_px > 0 and math.isfinite(focal_px):
-            self.optimizer.focal_prior = (float(focal_px), float(rel_std))
+    def set_focal_prior(self, focal_px: float, rel_std: float, pairs_used: int = FOCAL_PRIOR_MIN_PAIRS) -> None:
+        """Odometry's focal self-calibration from ``pairs_used`` frame pairs: the next windows start from it
+        and keep near it (variants with odometry only; others ignore it, as they ignore odometry). Its std
+        is :func:`focal_prior_rel_std`'s; one it rejects is ignored, and so is a weak one (too few pairs)
+        once a prior from enough pairs is set."""
+        sigma = focal_prior_rel_std(focal_px, rel_std, pairs_used)
+        weak = is_weak_focal_prior(pairs_used)
+        if not self.config.use_odometry or sigma is None:
+            return
+        if weak and self.optimizer.focal_prior is not None and not self.focal_prior_weak:
+            return
+        self.optimizer.focal_prior = (float(focal_px), sigma)
+        self.focal_prior_weak = weak
 
     def set_config(self, config: EstimatorConfig) -> None:
         """Adopt a changed configuration (e.g. a focal length that became known) for the next windows."""
@@ -158,7 +192,8 @@ class SlidingWindowEstimator:
         cfg = self.config
         if buffered < cfg.window_frames:
             return False
-        waits = (self.prev is None and cfg.use_odometry and cfg.focal_px <= 0 and self.optimizer.focal_prior is None)
+        waits = (self.prev is None and cfg.use_odometry and cfg.focal_px <= 0
+                 and (self.optimizer.focal_prior is None or self.focal_prior_weak))
         return not waits or buffered >= cfg.window_frames + cfg.cold_focal_wait_frames
 
     def add_delta(self, delta: OdometryDelta) -> None:
