@@ -31,6 +31,7 @@ from gm_eval.score import (ESTIMATE_TOPIC, GT_BODY_TOPIC, GT_CAMERA_TOPIC, estim
                            load_ground_truth, ns_from_stamp, score_run)
 
 PLOT_COLUMNS = 5
+PLOT_DPI = 55
 """Runs per row of the --plot figure."""
 OPTICAL_AXIS = np.array([0.0, 0.0, 1.0])
 """The camera's optical axis in its own (OpenCV) frame; T_world_camera rotates it into the world."""
@@ -88,8 +89,8 @@ def run_row(bag: Path, run: Path) -> dict:
     }
 
 
-COLUMNS = (("subject_mm", "subject mm"), ("depth_mm", "|depth| mm"), ("lateral_mm", "|lateral| mm"),
-           ("vertical_mm", "|vertical| mm"), ("distance_m", "distance m"), ("heading_deg", "heading err deg"),
+COLUMNS = (("subject_mm", "subject mm"), ("depth_mm", "depth mm (mean abs)"), ("lateral_mm", "lateral mm (mean abs)"),
+           ("vertical_mm", "vertical mm (mean abs)"), ("distance_m", "distance m"), ("heading_deg", "heading err deg"),
            ("heading_max_deg", "max heading err deg"), ("vfov_spread_deg", "vFoV spread deg"),
            ("camera_mm", "camera mm"))
 
@@ -136,7 +137,7 @@ def plot(rows: dict[str, dict], path: Path) -> None:
         ax.legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
+    fig.savefig(path, dpi=PLOT_DPI)
 
 
 def main(argv=None) -> int:
