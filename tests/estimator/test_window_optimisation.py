@@ -131,34 +131,10 @@ def test_a_cold_window_gets_a_longer_first_pass_than_a_warm_started_one(model):
     assert [r.iterations for r in reports[:2]] == [6, 3]
 
 
-def test_a_cold_window_waits_a_bounded_time_for_the_focal_self_calibration(model):
-    """The first window's focal sets the depth scale the later windows keep, so it waits (at most
-    cold_focal_wait_frames more frames) for odometry's self-calibration, and starts from it."""
-    frames, deltas, _ = walk_scene(30, seed=1)
-    cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=12, stride_frames=8, iterations=1,
-                                      refine_iterations=0, max_refinements=0, cold_focal_wait_frames=6)
-    default_focal = focal_from_vfov(cfg.initial_vfov_deg, frames[0].image_size[1])
-    for with_prior in (False, True):
-        out = []
-        est = SlidingWindowEstimator(model, cfg, None, out.append, None)
-        for d in deltas:
-            est.add_delta(d)
-        ran_at = None
-        for k, f in enumerate(frames):
-            if with_prior and k == 14:
-                est.set_focal_prior(500.0, 0.1)
-            est.add_frame(f)
-            if ran_at is None and est.reports:
-                ran_at = k
-        # without a prior: the full window (12) plus the 6-frame wait; with one arriving at frame 14: at once
-        assert ran_at == (14 if with_prior else 17)
-        # one Adam step moves log f by about focal_lr (1 %): the window starts from the prior, or the default
-        assert out[0].focal_px == pytest.approx(500.0 if with_prior else default_focal, rel=0.03)
-
-
-def test_a_weak_focal_prior_does_not_end_the_wait_but_is_used_when_it_ends(model):
-    """A self-calibration from 2-4 frame pairs (short clips) is a weak prior: the cold window still waits its
-    cold_focal_wait_frames for a better one, then starts from it rather than from initial_vfov_deg."""
+def _cold_start_with_focal_prior(model, prior_at, focal_px: float, rel_std: float, pairs_used: int):
+    """A 30-frame walk through a 12-frame window that waits up to 6 more frames for a focal prior, which
+    arrives before frame ``prior_at`` (never if None). Returns (frame at which the first window ran, the
+    first frame's estimate, the estimator, the image height in px)."""
     frames, deltas, _ = walk_scene(30, seed=1)
     cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=12, stride_frames=8, iterations=1,
                                       refine_iterations=0, max_refinements=0, cold_focal_wait_frames=6)
@@ -168,13 +144,32 @@ def test_a_weak_focal_prior_does_not_end_the_wait_but_is_used_when_it_ends(model
         est.add_delta(d)
     ran_at = None
     for k, f in enumerate(frames):
-        if k == 12:
-            est.set_focal_prior(500.0, 0.02, pairs_used=2)
+        if k == prior_at:
+            est.set_focal_prior(focal_px, rel_std, pairs_used)
         est.add_frame(f)
         if ran_at is None and est.reports:
             ran_at = k
+    return ran_at, out[0], est, frames[0].image_size[1]
+
+
+def test_a_cold_window_waits_a_bounded_time_for_the_focal_self_calibration(model):
+    """The first window's focal sets the depth scale the later windows keep, so it waits (at most
+    cold_focal_wait_frames more frames) for odometry's self-calibration, and starts from it."""
+    ran_at, first, est, height = _cold_start_with_focal_prior(model, None, 500.0, 0.1, FOCAL_PRIOR_MIN_PAIRS)
+    assert ran_at == 17  # without a prior: the full window (12) plus the 6-frame wait
+    # one Adam step moves log f by about focal_lr (1 %): the window starts from the default
+    assert first.focal_px == pytest.approx(focal_from_vfov(est.config.initial_vfov_deg, height), rel=0.03)
+    ran_at, first, _, _ = _cold_start_with_focal_prior(model, 14, 500.0, 0.1, FOCAL_PRIOR_MIN_PAIRS)
+    assert ran_at == 14  # a prior from enough pairs, arriving at frame 14: at once, and from it
+    assert first.focal_px == pytest.approx(500.0, rel=0.03)
+
+
+def test_a_weak_focal_prior_does_not_end_the_wait_but_is_used_when_it_ends(model):
+    """A self-calibration from 2-4 frame pairs (short clips) is a weak prior: the cold window still waits its
+    cold_focal_wait_frames for a better one, then starts from it rather than from initial_vfov_deg."""
+    ran_at, first, est, _ = _cold_start_with_focal_prior(model, 12, 500.0, 0.02, pairs_used=2)
     assert ran_at == 17  # the full wait, as without a prior
-    assert out[0].focal_px == pytest.approx(500.0, rel=0.03)
+    assert first.focal_px == pytest.approx(500.0, rel=0.03)
     assert est.optimizer.focal_prior == (500.0, WEAK_FOCAL_PRIOR_MIN_REL_STD)  # its 2 % is not trusted
 
 
