@@ -14,6 +14,8 @@ writes DIR/TAG.json and DIR/TAG.md. Runs are cached by tag, so a repeated comman
 the cVAE's validation subjects 07 (walks, flat) and 36 (walks on uneven terrain, obstacle), up to 10 s each, with
 path types and FoVs cycled over the clips (``--mocap``: the clip folder, default ../shared/data/mocap). These
 are the bags issue 8's targets are defined on; the dev and held-out bags use gm-synth's procedural walks.
+``--split mocap_dev`` (md1-md14) does the same with walks and uneven-terrain walks of the cVAE's *training*
+subjects: real motion to choose settings on, flattering for the prior, which has seen these clips.
 
 ``--split heldout`` builds the same ten kinds of bag from seeds 111-120 (``HELDOUT_BAGS``, h1-h10),
 which no default was chosen on: choose a setting on dev, then confirm it there. The four held-out bags
@@ -30,6 +32,7 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -53,22 +56,34 @@ DEV_BAGS = {
 HELDOUT_SEED_OFFSET = 100
 HELDOUT_BAGS = {f"h{n[1:]}": (terrain, path, vfov, seed + HELDOUT_SEED_OFFSET)
                 for n, (terrain, path, vfov, seed) in DEV_BAGS.items()}
-MOCAP_CLIPS = {f"m{i + 1}": clip for i, clip in enumerate(
-    [f"07_{k:02d}" for k in range(1, 13)] + ["36_01", "36_28"])}
-"""The real mocap clips of the cVAE's validation subjects (gm_estimator.data.corpus.DEFAULT_VAL_SUBJECTS: 07 walks,
-36 walks on uneven terrain), never trained on: the issue's "clips of subjects not in the cVAE's training set"."""
 MOCAP_PATHS = ("lateral90", "lateral45", "radial", "follow-fast", "follow-slow-fade")
 MOCAP_VFOVS = (71.0, 90.0, 103.0, 115.0)
-MOCAP_SEED_OFFSET = 200
 MOCAP_DURATION_S = 10.0
 """Longest stretch of a clip a mocap bag holds (the 07 clips are 2.2-4.3 s, 36_01 4.7 s, 36_28 19.9 s)."""
-MOCAP_BAGS = {n: ("obstacle" if clip.startswith("36") else "flat", MOCAP_PATHS[i % len(MOCAP_PATHS)],
-                  MOCAP_VFOVS[i % len(MOCAP_VFOVS)], MOCAP_SEED_OFFSET + i + 1)
-              for i, (n, clip) in enumerate(MOCAP_CLIPS.items())}
-"""name: (terrain, path, vertical FoV deg, seed); each clip gets one path type and FoV, cycling through both.
-The terrain is the clip's own (gm-synth puts boxes where its feet step up): flat for 07, obstacle for 36."""
+
+
+def mocap_split(prefix: str, clips: Sequence[str], obstacle_clips: Sequence[str], seed_offset: int) -> tuple[dict, dict]:
+    """Bags of real clips: ({name: (terrain, path, vertical FoV deg, seed)}, {name: clip}), names prefix1...
+    Each clip gets one path type and FoV, cycling through both; the terrain is the clip's own (gm-synth puts
+    boxes where its feet step up), labelled obstacle for ``obstacle_clips`` and flat otherwise."""
+    names = {f"{prefix}{i + 1}": clip for i, clip in enumerate(clips)}
+    bags = {n: ("obstacle" if clip in obstacle_clips else "flat", MOCAP_PATHS[i % len(MOCAP_PATHS)],
+                MOCAP_VFOVS[i % len(MOCAP_VFOVS)], seed_offset + i + 1) for i, (n, clip) in enumerate(names.items())}
+    return bags, names
+
+
+MOCAP_BAGS, MOCAP_CLIPS = mocap_split("m", [f"07_{k:02d}" for k in range(1, 13)] + ["36_01", "36_28"],
+                                      ("36_01", "36_28"), 200)
+"""The real mocap clips of the cVAE's validation subjects (gm_estimator.data.corpus.DEFAULT_VAL_SUBJECTS: 07 walks,
+36 walks on uneven terrain), never trained on: the issue's "clips of subjects not in the cVAE's training set"."""
+MOCAP_DEV_BAGS, MOCAP_DEV_CLIPS = mocap_split(
+    "md", ["02_01", "05_01", "06_01", "10_04", "12_01", "12_02", "12_03", "35_01", "35_05", "35_29", "35_30",
+           "03_01", "03_02", "03_03"], ("03_01", "03_02", "03_03"), 300)
+"""Walks (flat) and walks on uneven terrain (03) of the cVAE's *training* subjects: real motion to choose settings
+on without touching the held-out subjects. The prior has seen these clips, so its numbers flatter it."""
 DEFAULT_MOCAP_DIR = Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap"
-SPLITS = {"dev": DEV_BAGS, "heldout": HELDOUT_BAGS, "mocap": MOCAP_BAGS}
+SPLITS = {"dev": DEV_BAGS, "heldout": HELDOUT_BAGS, "mocap": MOCAP_BAGS, "mocap_dev": MOCAP_DEV_BAGS}
+CLIPS_OF_SPLIT = {"mocap": MOCAP_CLIPS, "mocap_dev": MOCAP_DEV_CLIPS}
 
 
 def find_clip(mocap_dir: Path, clip: str) -> Path:
@@ -88,10 +103,11 @@ def build(out: Path, names: list[str], jobs: int = 2, split: dict = DEV_BAGS,
 
     def one(n: str) -> Path:
         terrain, path, vfov, seed = split[n]
-        if split is MOCAP_BAGS:
+        clips = next((c for name, c in CLIPS_OF_SPLIT.items() if SPLITS[name] is split), None)
+        if clips is not None:
             # gm-synth takes any obstacle kind for a clip and builds the clip's own boxes
             return make_bag(out, "flat" if terrain == "flat" else "single-step", path, vfov, seed,
-                            MOCAP_DURATION_S, motion=find_clip(mocap_dir, MOCAP_CLIPS[n]))
+                            MOCAP_DURATION_S, motion=find_clip(mocap_dir, clips[n]))
         return make_bag(out, terrain, path, vfov, seed, DEV_DURATION_S)
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
@@ -145,7 +161,8 @@ def main(argv=None) -> int:
                     "odometry.PARAM=VALUE overrides the odometry (gm-estimate --odometry-set)")
     ap.add_argument("--weights", default=None, help="cVAE weights (default: the shipped ones)")
     ap.add_argument("--split", choices=sorted(SPLITS), default="dev",
-                    help="dev (d1-d10), heldout (h1-h10), or mocap (m1-m14: real clips of held-out subjects)")
+                    help="dev (d1-d10), heldout (h1-h10), mocap (m1-m14: real clips of held-out subjects) or "
+                         "mocap_dev (md1-md14: real clips of training subjects)")
     ap.add_argument("--mocap", default=str(DEFAULT_MOCAP_DIR), help="folder of the BVH clips (--split mocap)")
     ap.add_argument("--bags", default="", help="subset, e.g. d1,d4 (default: all of the split)")
     ap.add_argument("--jobs", type=int, default=2, help="gm-estimate processes at a time")
