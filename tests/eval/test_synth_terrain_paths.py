@@ -1,5 +1,7 @@
 """Terrain builder and handheld camera paths of gm_eval.synth."""
 
+import pathlib
+
 import numpy as np
 import pytest
 
@@ -162,3 +164,26 @@ def test_floor_tilt_of_a_clip_that_stands_still_is_none():
     still = np.repeat(feet[:1], len(feet), axis=0)
     R, tilt = tr.floor_tilt(still, contact)
     assert tilt == 0.0 and np.array_equal(R, np.eye(3))
+
+
+WALK_ON_A_TILTED_FLOOR = pathlib.Path("/work/shared/data/mocap/cmu-mb_chrystianosaraujo-motion-viewer/07/07_01.bvh")
+
+
+@pytest.mark.skipif(not WALK_ON_A_TILTED_FLOOR.exists(), reason=f"{WALK_ON_A_TILTED_FLOOR} not present")
+def test_gm_synth_levels_a_real_walk_captured_on_a_tilted_floor():
+    """CMU 07_01 rises 1.1 deg along the walk: gm-synth levels it, so the walk gets flat terrain (it raised
+    'the motion steps onto obstacles' before) and its contacts no longer climb."""
+    from gm_estimator.body.contacts import FOOT_JOINTS, detect_contacts
+    from gm_eval import synth_cli
+
+    motion = synth_cli.bvh_motion(str(WALK_ON_A_TILTED_FLOOR), "flat", 4.0, 30.0)
+    assert motion.terrain.kind == "flat" and not motion.terrain.boxes
+    labels = detect_contacts(motion.joints, fps=30.0)
+    assert tr.floor_tilt(motion.joints[:, list(FOOT_JOINTS)], labels.in_contact)[1] < 0.05
+    # the root orientation turned with the joints, by the same constant rotation of about 1.1 deg
+    from gm_estimator.body.retarget import retarget_bvh
+    original, _ = retarget_bvh(str(WALK_ON_A_TILTED_FLOOR), fps=30.0)
+    turn = motion.root_rot @ np.swapaxes(original.local_rot[:len(motion.root_rot), 0], 1, 2)
+    angles = np.degrees(np.arccos(np.clip((np.trace(turn, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)))
+    assert 0.9 < angles.mean() < 1.3 and angles.std() < 1e-3
+    np.testing.assert_allclose(turn, np.broadcast_to(turn[0], turn.shape), atol=1e-6)
