@@ -15,7 +15,7 @@ the cVAE's validation subjects 07 (walks, flat) and 36 (walks on uneven terrain,
 path types and FoVs cycled over the clips (``--mocap``: the clip folder, default ../shared/data/mocap). These
 are the bags issue 8's targets are defined on; the dev and held-out bags use gm-synth's procedural walks.
 ``--split mocap_dev`` (md1-md14) does the same with walks and uneven-terrain walks of the cVAE's *training*
-subjects: real motion to choose settings on, flattering for the prior, which has seen these clips.
+subjects: real motion to choose settings on (the prior has seen these clips).
 
 ``--split heldout`` builds the same ten kinds of bag from seeds 111-120 (``HELDOUT_BAGS``, h1-h10),
 which no default was chosen on: choose a setting on dev, then confirm it there. The four held-out bags
@@ -80,7 +80,8 @@ MOCAP_DEV_BAGS, MOCAP_DEV_CLIPS = mocap_split(
     "md", ["02_01", "05_01", "06_01", "10_04", "12_01", "12_02", "12_03", "35_01", "35_05", "35_29", "35_30",
            "03_01", "03_02", "03_03"], ("03_01", "03_02", "03_03"), 300)
 """Walks (flat) and walks on uneven terrain (03) of the cVAE's *training* subjects: real motion to choose settings
-on without touching the held-out subjects. The prior has seen these clips, so its numbers flatter it."""
+on without touching the held-out subjects. The prior has seen these clips (yet, in the sixteenth session, they
+scored worse than the held-out ones: MPJPE 41.5 against 32.1 mm on flat bags)."""
 DEFAULT_MOCAP_DIR = Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap"
 SPLITS = {"dev": DEV_BAGS, "heldout": HELDOUT_BAGS, "mocap": MOCAP_BAGS, "mocap_dev": MOCAP_DEV_BAGS}
 CLIPS_OF_SPLIT = {"mocap": MOCAP_CLIPS, "mocap_dev": MOCAP_DEV_CLIPS}
