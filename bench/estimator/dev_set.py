@@ -84,15 +84,16 @@ on without touching the held-out subjects. The prior has seen these clips (yet, 
 scored worse than the held-out ones: MPJPE 41.5 against 32.1 mm on flat bags)."""
 DEFAULT_MOCAP_DIR = Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap"
 SPLITS = {"dev": DEV_BAGS, "heldout": HELDOUT_BAGS, "mocap": MOCAP_BAGS, "mocap_dev": MOCAP_DEV_BAGS}
-CLIPS_OF_SPLIT = {"mocap": MOCAP_CLIPS, "mocap_dev": MOCAP_DEV_CLIPS}
+CLIP_OF_BAG = {**MOCAP_CLIPS, **MOCAP_DEV_CLIPS}
+"""The BVH clip of every mocap bag (names are unique across splits: m1..., md1...)."""
 
 
 def find_clip(mocap_dir: Path, clip: str) -> Path:
     """The BVH file of a clip name (e.g. 07_01) under ``mocap_dir``, searched recursively."""
     hits = sorted(mocap_dir.rglob(f"{clip}.bvh"))
     if not hits:
-        raise SystemExit(f"--mocap {mocap_dir}: no {clip}.bvh under it (the mocap split needs the real clips of "
-                         f"subjects 07 and 36)")
+        raise SystemExit(f"--mocap {mocap_dir}: no {clip}.bvh under it (the mocap splits need the real CMU clips "
+                         f"they list)")
     return hits[0]
 
 
@@ -104,11 +105,10 @@ def build(out: Path, names: list[str], jobs: int = 2, split: dict = DEV_BAGS,
 
     def one(n: str) -> Path:
         terrain, path, vfov, seed = split[n]
-        clips = next((c for name, c in CLIPS_OF_SPLIT.items() if SPLITS[name] is split), None)
-        if clips is not None:
+        if n in CLIP_OF_BAG:
             # gm-synth takes any obstacle kind for a clip and builds the clip's own boxes
             return make_bag(out, "flat" if terrain == "flat" else "single-step", path, vfov, seed,
-                            MOCAP_DURATION_S, motion=find_clip(mocap_dir, clips[n]))
+                            MOCAP_DURATION_S, motion=find_clip(mocap_dir, CLIP_OF_BAG[n]))
         return make_bag(out, terrain, path, vfov, seed, DEV_DURATION_S)
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
@@ -164,7 +164,7 @@ def main(argv=None) -> int:
     ap.add_argument("--split", choices=sorted(SPLITS), default="dev",
                     help="dev (d1-d10), heldout (h1-h10), mocap (m1-m14: real clips of held-out subjects) or "
                          "mocap_dev (md1-md14: real clips of training subjects)")
-    ap.add_argument("--mocap", default=str(DEFAULT_MOCAP_DIR), help="folder of the BVH clips (--split mocap)")
+    ap.add_argument("--mocap", default=str(DEFAULT_MOCAP_DIR), help="folder of the BVH clips (--split mocap or mocap_dev)")
     ap.add_argument("--bags", default="", help="subset, e.g. d1,d4 (default: all of the split)")
     ap.add_argument("--jobs", type=int, default=2, help="gm-estimate processes at a time")
     a = ap.parse_args(argv)

@@ -31,8 +31,9 @@ from gm_eval.score import (ESTIMATE_TOPIC, GT_BODY_TOPIC, GT_CAMERA_TOPIC, estim
                            load_ground_truth, ns_from_stamp, score_run)
 
 PLOT_COLUMNS = 5
-PLOT_DPI = 55
 """Runs per row of the --plot figure."""
+PLOT_DPI = 55
+"""Resolution of the --plot figure (14 runs: ~0.45 MB)."""
 OPTICAL_AXIS = np.array([0.0, 0.0, 1.0])
 """The camera's optical axis in its own (OpenCV) frame; T_world_camera rotates it into the world."""
 
