@@ -124,3 +124,42 @@ def test_offline_estimator_refuses_an_unknown_or_bad_odometry_setting(tiny_bag, 
                            capture_output=True, text=True, timeout=120)
         assert r.returncode == 2 and says in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert not (tmp_path / item.split("=")[0]).exists()
+
+
+def test_offline_estimator_starts_its_first_window_from_the_whole_bag_focal(tiny_bag, complete_run):
+    """A recorded bag is there as a whole: gm-estimate self-calibrates the focal over all of its frames
+    before the first window, which starts from it (without optimisation steps it keeps it exactly)."""
+    from gm_estimator.estimator.config import EstimatorConfig
+    from gm_eval.offline import estimate_bag, whole_bag_focal
+    run, _ = complete_run
+    fe = whole_bag_focal(str(tiny_bag), progress=False)
+    assert fe is not None, "the 36-frame bag self-calibrates"
+    cfg = EstimatorConfig.for_variant("complete", window_frames=20, stride_frames=10, iterations=0,
+                                      refine_iterations=0, max_refinements=0)
+    res = estimate_bag(str(tiny_bag), str(run), cfg, progress=False)
+    assert res.focal_prior == {"focal_px": pytest.approx(fe.focal_px), "rel_std": pytest.approx(fe.rel_std),
+                               "pairs": fe.pairs_used}
+    assert res.estimates[0].focal_px == pytest.approx(fe.focal_px, rel=1e-5)
+    causal = estimate_bag(str(tiny_bag), str(run), cfg, progress=False, focal_lookahead=False)
+    assert causal.focal_prior is None and len(causal.estimates) == len(res.estimates)
+
+
+def test_gm_run_gives_the_estimator_the_whole_bag_focal(tiny_bag, complete_run):
+    """gm-run on a recorded bag self-calibrates the focal over all of it before the graph starts; the
+    estimator node starts every window from it (its log says so) instead of the running estimates."""
+    from gm_eval.offline import whole_bag_focal
+    out, summary = complete_run
+    fe = whole_bag_focal(str(tiny_bag), progress=False)
+    assert summary["focal_prior"]["pairs"] == fe.pairs_used
+    assert summary["focal_prior"]["focal_px"] == pytest.approx(fe.focal_px, abs=0.01)
+    log = (out.parent / (out.name + ".logs") / "gm_estimator.log").read_text()
+    assert f"focal prior {fe.focal_px:.1f} px" in log and "/odometry/focal is not used" in log
+
+
+def test_gm_run_makes_its_focal_pass_only_for_estimators_that_take_a_focal_prior():
+    """Variants without odometry ignore its focal, and a focal the user gives needs no estimate."""
+    from gm_eval.run import uses_focal_prior
+    assert uses_focal_prior("complete", {}) and uses_focal_prior("cvae_ransac", {})
+    assert not uses_focal_prior("cvae", {}) and not uses_focal_prior("odometry", {})
+    assert not uses_focal_prior("complete", {"focal_px": 500.0})
+    assert not uses_focal_prior("complete", {"known_intrinsics": True})

@@ -208,3 +208,19 @@ def test_a_panning_camera_gets_its_focal_from_homographies_when_no_F_is_found():
     assert len(vo.homography_pairs(min_span=8, max_span=8)) >= 4
     assert est is not None and est.well_posed and abs(est.focal_px / f - 1.0) < 0.03, est
     assert vo.focal_px == pytest.approx(est.focal_px)
+
+
+def test_the_tracker_estimates_on_demand_from_the_pairs_after_its_last_update():
+    """FocalTracker.estimate_now (the end of a recorded bag): the pairs matched since the last periodic
+    update count, here with no periodic update at all."""
+    from gm_odometry.focal_tracker import FocalTracker
+    f = 560.0
+    imgs, _ = S.rotation_sequence(41, f)
+    vo = VisualOdometry(OdometryParams())
+    tracker = FocalTracker(vo, span=8, stride=2, update_every=1000)
+    for k, im in enumerate(imgs):
+        vo.process(k, k, im)
+        assert tracker.after_frame(k) is None
+    est = tracker.estimate_now()
+    assert est.well_posed and abs(est.focal_px / f - 1.0) < 0.03, est
+    assert tracker.latest is est and vo.focal_px == pytest.approx(est.focal_px)

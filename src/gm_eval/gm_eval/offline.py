@@ -1,13 +1,15 @@
 """`gm-estimate`: the whole estimator loop on a bag without ROS (same cores as the nodes).
 
-    gm-estimate --bag IN --detections RUN --out OUT [--variant complete] [--set PARAM=VALUE ...]
+    gm-estimate --bag IN --detections RUN --out OUT [--variant complete] [--set PARAM=VALUE ...] [--causal-focal]
 
 Reads the images of IN (/camera/image/compressed) and the detections recorded in RUN (a gm-run output
 with /detections/keypoints2d and /detections/pose3d; the detectors themselves stay nodes), runs
 ``VisualOdometry`` (unbiased pass per frame, biased re-runs on request, the estimator's focal adopted
 as the odometry node does) and ``SlidingWindowEstimator`` in one process, and writes the estimates as
 /estimator/global (gm_msgs/GlobalEstimate) plus /odometry/delta into OUT, so gm-score and gm-report
-read it like a gm-run output. Deterministic for given inputs (no message timing involved), which is
+read it like a gm-run output. A recorded bag is there as a whole, so first one odometry pass over all of it
+self-calibrates the focal length that every window starts from (``--causal-focal``: the live order
+instead). Deterministic for given inputs (no message timing involved), which is
 what tuning and regression checks need; gm-run remains the product path.
 """
 from __future__ import annotations
@@ -18,6 +20,7 @@ import sys
 import time
 from dataclasses import fields
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import yaml
@@ -111,10 +114,43 @@ class OfflineOdometry:
         return [_core_delta(d) for d in out]
 
 
+def whole_bag_focal(bag: str, odometry_params: dict | None = None, progress: bool = True):
+    """Odometry's focal self-calibration over every frame of a recorded bag, or None where it gives no usable
+    prior. An odometry pass of its own (its state is not the estimator run's): ~0.06 s per frame here, 8.6 s of
+    a 62 s gm-estimate run on a 151-frame dev bag (cProfile, seventeenth session)."""
+    from gm_odometry.image_decode import decode_compressed
+
+    odo = OfflineOdometry(params=odometry_params)
+    with BagReader(bag) as r:
+        r.require([IMAGE_TOPIC])
+        it = r.messages([IMAGE_TOPIC])
+        if progress:
+            from tqdm import tqdm
+            it = tqdm(it, total=r.topics()[IMAGE_TOPIC].count, desc="gm-estimate focal pass", unit="frame")
+        for k, (_, _, msg) in enumerate(it):
+            odo.process(k, ns_from_stamp(msg.header.stamp), decode_compressed(msg))
+    fe = odo.focal.estimate_now()  # the last frames after the tracker's last periodic update count too
+    return fe if usable_focal(fe) else None
+
+
+class OfflineResult(NamedTuple):
+    """What :func:`estimate_bag` returns."""
+
+    estimates: list      # FrameEstimate per frame
+    reports: list        # WindowReport per window
+    deltas: list         # the unbiased odometry Deltas
+    detector: str        # the detections' detector name
+    focal_prior: dict | None  # the whole-bag self-calibration every window started from (focal_lookahead), or None
+
+
 def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | None = None, progress: bool = True,
-                 odometry_params: dict | None = None):
-    """Run odometry + estimator over a bag. Returns (FrameEstimates, WindowReports, unbiased odometry Deltas,
-    detector name). odometry_params: OdometryParams overrides (``--odometry-set``)."""
+                 odometry_params: dict | None = None, focal_lookahead: bool = True) -> OfflineResult:
+    """Run odometry + estimator over a bag. odometry_params: OdometryParams overrides (``--odometry-set``).
+
+    focal_lookahead: a recorded bag is there as a whole, so the estimator's focal prior is odometry's
+    self-calibration over all of it from the first window on (short clips otherwise start their first windows
+    from a few pairs or from ``initial_vfov_deg``: m8, 3 s at 115 deg, had its first estimate at frame 89 and
+    kept a FoV 26.6 deg off). False: the live graph's order, each frame seeing the estimates made so far."""
     import torch
     from gm_estimator.cvae.rollout import load_pretrained
     from gm_odometry.image_decode import decode_compressed
@@ -125,6 +161,9 @@ def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | Non
     odo = OfflineOdometry(params=odometry_params) if config.use_odometry else None
     out = []
     est = SlidingWindowEstimator(load_pretrained(weights, config.fixed_ground), config, odo.request if odo else None, out.append)
+    ahead = whole_bag_focal(bag, odometry_params, progress) if odo is not None and focal_lookahead else None
+    if ahead is not None:
+        est.set_focal_prior(ahead.focal_px, ahead.rel_std, ahead.pairs_used)
     with BagReader(bag) as r:
         r.require([IMAGE_TOPIC])
         n = r.topics()[IMAGE_TOPIC].count
@@ -137,12 +176,15 @@ def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | Non
                 d, fe = odo.process(k, ns_from_stamp(msg.header.stamp), decode_compressed(msg))
                 if d is not None:
                     est.add_delta(_core_delta(d))
-                if fe is not None and usable_focal(fe):
+                # the whole bag's estimate rests on at least the pairs of any partial one
+                if fe is not None and ahead is None and usable_focal(fe):
                     est.set_focal_prior(fe.focal_px, fe.rel_std, fe.pairs_used)
             if k in by_index:
                 est.add_frame(by_index[k])
     est.finish()
-    return out, est.reports, (odo.unbiased if odo else []), detector
+    prior = None if ahead is None else {"focal_px": float(ahead.focal_px), "rel_std": float(ahead.rel_std),
+                                        "pairs": int(ahead.pairs_used)}
+    return OfflineResult(out, est.reports, odo.unbiased if odo else [], detector, prior)
 
 
 def write_estimates(path: str, estimates, deltas, variant: str, detector: str) -> None:
@@ -214,6 +256,10 @@ def main(argv=None) -> int:
                     help=f"odometry parameter, one of {', '.join(ODOMETRY_SETTABLE)} "
                          "(e.g. rotation_span=1: consecutive pairs only)")
     ap.add_argument("--weights", help="cVAE weights (default: shipped)")
+    ap.add_argument("--causal-focal", action="store_true",
+                    help="hand the estimator odometry's focal self-calibrations as they are made, frame by frame, "
+                         "as the live graph does (default: one self-calibration over the whole bag, from the first "
+                         "window on)")
     ap.add_argument("--json", help="write a summary (and scores, with ground truth) here")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
@@ -223,12 +269,14 @@ def main(argv=None) -> int:
         cfg = _config(args.variant, args.set)
         odometry_params = _odometry_params(args.odometry_set)
         t0 = time.perf_counter()
-        est, reports, deltas, detector = estimate_bag(args.bag, args.detections, cfg, args.weights,
-                                                      not args.no_progress, odometry_params)
+        est, reports, deltas, detector, focal_prior = estimate_bag(
+            args.bag, args.detections, cfg, args.weights, not args.no_progress, odometry_params,
+            focal_lookahead=not args.causal_focal)
         wall = time.perf_counter() - t0
         write_estimates(args.out, est, deltas, args.variant, detector)
         summary = {"bag": args.bag, "variant": args.variant, "frames": len(est), "windows": len(reports),
                    "wall_s": round(wall, 2), "optimiser_s": round(sum(r.seconds for r in reports), 2),
+                   "focal_lookahead": not args.causal_focal, "focal_prior": focal_prior,
                    **refinement_summary(reports)}
         with BagReader(args.bag) as r:
             has_gt = "/gt/body" in r.topics()

@@ -220,6 +220,30 @@ def _build_static_graph(bag: str, out: str, mode: str, detector: str, estimator_
                      stop_delay_s=3.0)
 
 
+def uses_focal_prior(variant: str | None, params: dict) -> bool:
+    """Whether the estimator of this graph takes odometry's focal self-calibration as a prior: a cVAE variant
+    with odometry, not known intrinsics, and no focal prior or focal length set by the user."""
+    return (variant in ESTIMATOR_VARIANTS and bool(ESTIMATOR_VARIANTS[variant]["use_odometry"])
+            and not params.get("known_intrinsics") and not params.get("focal_prior_px")
+            and not params.get("focal_px"))
+
+
+def whole_bag_focal_params(bag: str, params: dict) -> tuple[dict, dict | None]:
+    """The estimator parameters with odometry's focal self-calibration over the whole bag filled in
+    (``focal_prior_*``, see the estimator node), and what gm-run reports about it (None: no usable estimate;
+    the estimator then takes the running ones)."""
+    from gm_eval.offline import whole_bag_focal
+
+    t0 = time.monotonic()
+    fe = whole_bag_focal(bag, progress=False)
+    if fe is None:
+        return params, None
+    p = dict(params, focal_prior_px=float(fe.focal_px), focal_prior_rel_std=float(fe.rel_std),
+             focal_prior_pairs=int(fe.pairs_used))
+    return p, {"focal_px": round(float(fe.focal_px), 2), "rel_std": round(float(fe.rel_std), 4),
+               "pairs": int(fe.pairs_used), "seconds": round(time.monotonic() - t0, 2)}
+
+
 def known_camera_params(bag: str, params: dict) -> tuple[dict, dict]:
     """Mode static_known: the estimator parameters with the given camera filled in, and what gm-run reports
     about it (module docstring). ``--set`` values win; a PFST-style bag (one with /gt/camera_pose) gives
@@ -423,6 +447,10 @@ def main(argv=None) -> int:
     ap.add_argument("--detector", choices=("auto", "simulated", "blazepose"), default="auto")
     ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                     help="estimator node parameter (repeatable), e.g. --set iterations=40")
+    ap.add_argument("--causal-focal", action="store_true",
+                    help="variants with odometry: the estimator takes odometry's focal self-calibrations as they "
+                         "are made, as on a live stream (default: one self-calibration over the whole bag, made "
+                         "before the graph starts, from the first window on)")
     ap.add_argument("--log-dir", help="node logs (default: OUT.logs)")
     ap.add_argument("--json", help="also write the summary here")
     args = ap.parse_args(argv)
@@ -440,12 +468,15 @@ def main(argv=None) -> int:
         params, camera = _parse_sets(args.set), None
         if args.mode == "static_known":
             params, camera = known_camera_params(args.bag, params)
+        t0 = time.monotonic()
+        focal_prior = None
+        if not args.causal_focal and uses_focal_prior(variant, params):
+            params, focal_prior = whole_bag_focal_params(args.bag, params)
         spec = build_graph(args.bag, args.out, variant, args.detector, params, mode=args.mode)
         settled = None
         if variant != "odometry":
             monitor = EstimateMonitor(_topics(args.bag)[IMAGE_TOPIC].count)
             settled = monitor.settled
-        t0 = time.monotonic()
         log_dir = args.log_dir or args.out.rstrip("/") + ".logs"
         code = GraphRunner(spec, log_dir=log_dir, settled=settled, settle_timeout_s=SETTLE_TIMEOUT_S).run()
         wall = time.monotonic() - t0
@@ -454,6 +485,7 @@ def main(argv=None) -> int:
         summary = summarize(args.bag, args.out)
         summary["mode"] = args.mode
         summary["variant"] = variant
+        summary["focal_prior"] = focal_prior
         if camera is not None:  # static_known: say that the camera was given, and from where
             summary["camera"] = "given"
             summary["camera_given"] = camera

@@ -57,6 +57,11 @@ class FocalTracker:
         if self._since < self.update_every:
             return None
         self._since = 0
+        return self.estimate_now()
+
+    def estimate_now(self) -> FocalEstimate:
+        """Re-estimate the focal from the pairs matched so far (e.g. at the end of a recorded bag, whose last
+        frames no periodic update saw); a well-posed estimate is adopted by the odometry."""
         est = self.vo.focal_estimate(min_span=self.span, max_span=self.span)
         if not est.well_posed:
             rotating = self.vo.focal_estimate_rotating(min_span=self.span, max_span=self.span)

@@ -54,7 +54,7 @@ from .observations import FrameObservation
 from .pairing import FramePairer
 from .ros_messages import (bias_target_msg, checked_frame, delta_from_msg, global_estimate_msg, markers_msg,
                            stamp_ns)
-from .sliding import focal_usable_as_prior
+from .sliding import FOCAL_PRIOR_MIN_PAIRS, focal_usable_as_prior
 from .sliding import BiasRequest, FrameEstimate, SlidingWindowEstimator, WindowReport
 from .static_node import STATIC_MODES, StaticModeRunner
 
@@ -108,6 +108,12 @@ class EstimatorNode(Node):
         threads = declare(self, "torch_threads", 1, "CPU threads for the optimisation", low=1, high=64)
         focal_topic = declare(self, "focal_topic", "/odometry/focal", "gm_msgs/FocalEstimate input: odometry's "
                               "focal self-calibration, used as a prior by variants with odometry")
+        prior_px = declare(self, "focal_prior_px", 0.0, "a focal self-calibration made beforehand over the whole "
+                           "recording (gm-run's pass over a bag), px: every window starts from it and the running "
+                           "estimates on focal_topic are not used (0 = none: use those)", low=0.0, high=1e6)
+        prior_rel = declare(self, "focal_prior_rel_std", 0.1, "relative std of focal_prior_px", low=1e-4, high=10.0)
+        prior_pairs = declare(self, "focal_prior_pairs", FOCAL_PRIOR_MIN_PAIRS, "frame pairs focal_prior_px rests "
+                              "on (fewer than 5 make it a weak prior)", low=0, high=1000000)
         self.known_intrinsics = declare(self, "known_intrinsics", False, "take the focal length from CameraInfo "
                                         "(results are labelled so) instead of estimating it; frames wait for it")
         self.camera_info_topic = declare(self, "camera_info_topic", "/camera/camera_info",
@@ -145,6 +151,11 @@ class EstimatorNode(Node):
             "queue_depth", "window_seconds", "window_iterations", "odometry", "lag_s", "errors"))
         self.estimator = SlidingWindowEstimator(model, self.config, self._request_biased, self._emit, self._on_window,
                                                 emit_first_pass=self._emit_first_pass if self.first_pass else None)
+        self.focal_prior_given = prior_px > 0
+        if self.focal_prior_given:
+            self.estimator.set_focal_prior(prior_px, prior_rel, prior_pairs)
+            self.get_logger().info(f"focal prior {prior_px:.1f} px (rel. std {prior_rel:.3f}, {prior_pairs} pairs) "
+                                   f"given; {focal_topic} is not used")
         qos = QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(Keypoints2D, topics["keypoints_topic"], self._on_keypoints, qos)
         self.create_subscription(LocalPose3D, topics["pose_topic"], self._on_pose, qos)
@@ -229,6 +240,8 @@ class EstimatorNode(Node):
         return checked_frame(p.keypoints, p.pose, self.diag)
 
     def _on_focal(self, msg):
+        if self.focal_prior_given:  # the whole recording's self-calibration rests on more pairs than any running one
+            return
         if focal_usable_as_prior(msg.focal_px, msg.rel_std, msg.pairs_used):
             self.work.put(("focal", (float(msg.focal_px), float(msg.rel_std), int(msg.pairs_used))))
 
