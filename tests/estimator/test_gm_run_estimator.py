@@ -163,3 +163,18 @@ def test_gm_run_makes_its_focal_pass_only_for_estimators_that_take_a_focal_prior
     assert not uses_focal_prior("cvae", {}) and not uses_focal_prior("odometry", {})
     assert not uses_focal_prior("complete", {"focal_px": 500.0})
     assert not uses_focal_prior("complete", {"known_intrinsics": True})
+
+
+def test_gm_run_goes_on_with_the_running_focal_when_the_bag_breaks_off(tiny_bag, tmp_path, capsys):
+    """A truncated bag stops the focal pass with a warning, not the run: the graph plays what it can read."""
+    import shutil
+    from gm_eval.run import whole_bag_focal_params
+    bag = tmp_path / "cut"
+    shutil.copytree(tiny_bag, bag)
+    (mcap,) = bag.glob("*.mcap")
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: len(data) // 2])
+    params, prior = whole_bag_focal_params(str(bag), {"iterations": 8})
+    assert params == {"iterations": 8} and prior is None
+    err = capsys.readouterr().err
+    assert "warning: the focal pass over the bag stopped" in err and len(err.strip().splitlines()) == 1

@@ -230,12 +230,17 @@ def uses_focal_prior(variant: str | None, params: dict) -> bool:
 
 def whole_bag_focal_params(bag: str, params: dict) -> tuple[dict, dict | None]:
     """The estimator parameters with odometry's focal self-calibration over the whole bag filled in
-    (``focal_prior_*``, see the estimator node), and what gm-run reports about it (None: no usable estimate;
-    the estimator then takes the running ones)."""
+    (``focal_prior_*``, see the estimator node), and what gm-run reports about it (None: no usable estimate,
+    or a bag that cannot be read to its end, which is warned about; the estimator then takes the running ones)."""
     from gm_eval.offline import whole_bag_focal
 
     t0 = time.monotonic()
-    fe = whole_bag_focal(bag, progress=False)
+    try:
+        fe = whole_bag_focal(bag, progress=False)
+    except BagError as exc:  # the graph still plays what it can read; nothing is lost by going on
+        print(f"gm-run: warning: the focal pass over the bag stopped ({exc}); the estimator takes odometry's "
+              f"running self-calibrations", file=sys.stderr)
+        return params, None
     if fe is None:
         return params, None
     p = dict(params, focal_prior_px=float(fe.focal_px), focal_prior_rel_std=float(fe.rel_std),
