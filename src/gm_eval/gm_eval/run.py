@@ -1,6 +1,7 @@
 """`gm-run`: run the gm graph on a bag and record every output topic.
 
     gm-run --bag IN --out OUT [--variant complete] [--detector auto|simulated|blazepose] [--set PARAM=VALUE]
+           [--causal-focal]
     gm-run --bag IN --out OUT --mode static_unknown [--set update_frames=30] ...
     gm-run --bag IN --out OUT --mode static_known [--set camera_pose=[x,y,z,qx,qy,qz,qw] --set focal_px=F] ...
 
@@ -13,6 +14,12 @@ node, and the player, paced so no node is flooded. When the bag has played, gm-r
 estimator has published a final estimate for every frame (or stalls), stops the nodes in order and
 the recorder closes OUT. A summary of what flowed is printed, and with ground truth in the bag the
 scores of thesis 5.6.1 (gm_eval.score).
+
+Before the graph starts, variants with odometry get the focal prior of the whole bag: one odometry pass over
+all of its images self-calibrates the focal length (``gm_eval.offline.whole_bag_focal``), which the estimator
+node takes as its ``focal_prior_px`` (and the summary reports as ``focal_prior``); the node then ignores the
+running estimates on /odometry/focal. ``--causal-focal`` skips the pass: the estimator takes the running
+estimates as they come, as on a live stream.
 
 Variants (thesis table 5.1): `fixed_ground` (no z-traversal), `cvae` (z-traversal), `cvae_spe`
 (+ step planes), `cvae_ransac` (+ biased RANSAC), `complete` (all), and `odometry` (SIFT + RANSAC
