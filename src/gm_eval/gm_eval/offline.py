@@ -114,6 +114,19 @@ class OfflineOdometry:
         return [_core_delta(d) for d in out]
 
 
+def bag_images(bag: str, progress: bool, desc: str):
+    """(frame index, stamp ns, CompressedImage) of every IMAGE_TOPIC message of a bag, in bag order, with a
+    progress bar named ``desc`` when ``progress``; the bag must have the topic (BagError otherwise)."""
+    with BagReader(bag) as r:
+        r.require([IMAGE_TOPIC])
+        it = r.messages([IMAGE_TOPIC])
+        if progress:
+            from tqdm import tqdm
+            it = tqdm(it, total=r.topics()[IMAGE_TOPIC].count, desc=desc, unit="frame")
+        for k, (_, _, msg) in enumerate(it):
+            yield k, ns_from_stamp(msg.header.stamp), msg
+
+
 def whole_bag_focal(bag: str, odometry_params: dict | None = None, progress: bool = True):
     """Odometry's focal self-calibration over every frame of a recorded bag, or None where it gives no usable
     prior. An odometry pass of its own (its state is not the estimator run's): ~0.06 s per frame here, 8.6 s of
@@ -121,14 +134,8 @@ def whole_bag_focal(bag: str, odometry_params: dict | None = None, progress: boo
     from gm_odometry.image_decode import decode_compressed
 
     odo = OfflineOdometry(params=odometry_params)
-    with BagReader(bag) as r:
-        r.require([IMAGE_TOPIC])
-        it = r.messages([IMAGE_TOPIC])
-        if progress:
-            from tqdm import tqdm
-            it = tqdm(it, total=r.topics()[IMAGE_TOPIC].count, desc="gm-estimate focal pass", unit="frame")
-        for k, (_, _, msg) in enumerate(it):
-            odo.process(k, ns_from_stamp(msg.header.stamp), decode_compressed(msg))
+    for k, stamp_ns, msg in bag_images(bag, progress, "gm-estimate focal pass"):
+        odo.process(k, stamp_ns, decode_compressed(msg))
     fe = odo.focal.estimate_now()  # the last frames after the tracker's last periodic update count too
     return fe if usable_focal(fe) else None
 
@@ -164,23 +171,16 @@ def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | Non
     ahead = whole_bag_focal(bag, odometry_params, progress) if odo is not None and focal_lookahead else None
     if ahead is not None:
         est.set_focal_prior(ahead.focal_px, ahead.rel_std, ahead.pairs_used)
-    with BagReader(bag) as r:
-        r.require([IMAGE_TOPIC])
-        n = r.topics()[IMAGE_TOPIC].count
-        it = r.messages([IMAGE_TOPIC])
-        if progress:
-            from tqdm import tqdm
-            it = tqdm(it, total=n, desc="gm-estimate", unit="frame")
-        for k, (_, _, msg) in enumerate(it):
-            if odo is not None:
-                d, fe = odo.process(k, ns_from_stamp(msg.header.stamp), decode_compressed(msg))
-                if d is not None:
-                    est.add_delta(_core_delta(d))
-                # the whole bag's estimate rests on at least the pairs of any partial one
-                if fe is not None and ahead is None and usable_focal(fe):
-                    est.set_focal_prior(fe.focal_px, fe.rel_std, fe.pairs_used)
-            if k in by_index:
-                est.add_frame(by_index[k])
+    for k, stamp_ns, msg in bag_images(bag, progress, "gm-estimate"):
+        if odo is not None:
+            d, fe = odo.process(k, stamp_ns, decode_compressed(msg))
+            if d is not None:
+                est.add_delta(_core_delta(d))
+            # the whole bag's estimate rests on at least the pairs of any partial one
+            if fe is not None and ahead is None and usable_focal(fe):
+                est.set_focal_prior(fe.focal_px, fe.rel_std, fe.pairs_used)
+        if k in by_index:
+            est.add_frame(by_index[k])
     est.finish()
     prior = None if ahead is None else {"focal_px": float(ahead.focal_px), "rel_std": float(ahead.rel_std),
                                         "pairs": int(ahead.pairs_used)}
