@@ -185,6 +185,45 @@ def test_a_bag_missing_a_topic_degrades_the_stream_and_nothing_crashes(tmp_path,
     assert "degraded (no_camera_info)" in det_log.read_text()
 
 
+def test_camera_sim_waits_for_every_ground_truth_listener_before_the_first_frame(tmp_path, bag_without_camera_info):
+    """A recorder that subscribes after the detector still gets /gt/body from frame 0 (live startup race)."""
+    from gm_msgs.msg import GroundTruthBody
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    heard = {"first": [], "second": []}
+    cam_log = tmp_path / "cam.log"
+    cam = None
+    try:
+        with SpinningNode("gt_listener_1") as first:
+            first.node.create_subscription(GroundTruthBody, "/gt/body", lambda m: heard["first"].append(m.frame_index),
+                                           qos)
+            first.node.create_subscription(_compressed_image(), "/camera/image/compressed", lambda m: None,
+                                           qos_profile_sensor_data)
+            cam = start_node("gm_eval.camera_sim", {"bag": str(bag_without_camera_info), "ground_truth": True,
+                                                    "output": "compressed", "start_delay_s": 0.2,
+                                                    "wait_for_subscribers_s": 60.0,
+                                                    "wait_for_subscriptions": ["/gt/body=2"]}, log_path=cam_log)
+            time.sleep(4.0)  # an image subscriber and one /gt/body listener are there: not enough
+            assert heard["first"] == [] and cam.poll() is None, cam_log.read_text()
+            with SpinningNode("gt_listener_2") as second:
+                second.node.create_subscription(GroundTruthBody, "/gt/body",
+                                                lambda m: heard["second"].append(m.frame_index), qos)
+                assert cam.wait(90) == 0, cam_log.read_text()
+                assert wait_for(lambda: len(heard["second"]) == 30, 10), heard
+    finally:
+        if cam is not None:
+            stop(cam)
+    assert len(heard["first"]) == 30 and heard["first"] == heard["second"]
+    assert "started_unready" not in cam_log.read_text()
+
+
+def _compressed_image():
+    from sensor_msgs.msg import CompressedImage
+
+    return CompressedImage
+
+
 def test_camera_sim_and_gm_live_refuse_unusable_input_in_one_line(tmp_path):
     empty = tmp_path / "empty"
     with BagWriter(empty) as w:

@@ -4,7 +4,7 @@ import pytest
 import yaml
 
 from gm_estimator.diagnostics import REPEAT_LOG_EVERY, Diagnostics, RateMeter
-from gm_eval.camera_sim import delivery_schedule, epoch_frame_index, stamp_of_index
+from gm_eval.camera_sim import delivery_schedule, epoch_frame_index, parse_subscriber_counts, stamp_of_index
 from gm_eval.graph import load_graph
 from gm_eval.live import LIVE_ESTIMATOR, LiveError, build_live_graph, graph_yaml, main as live_main
 
@@ -119,6 +119,13 @@ def test_rate_meter_forgets_old_events():
     assert r.rate(now=103.0) == 0.0 and r.total == 4
 
 
+def test_subscriber_counts_parse_topic_equals_count_and_refuse_anything_else():
+    assert parse_subscriber_counts(["/gt/body=2", "/gt/camera_pose"]) == {"/gt/body": 2, "/gt/camera_pose": 1}
+    for bad in ("gt/body=2", "/gt/body=two", "/gt/body=-1"):
+        with pytest.raises(ValueError, match="wait_for_subscriptions"):
+            parse_subscriber_counts([bad])
+
+
 def test_live_graph_uses_epoch_indices_and_the_live_estimator_settings(tmp_path):
     spec = build_live_graph(camera_sim="bags/sample", detector="simulated", sim_output="compressed",
                             record=str(tmp_path / "out"))
@@ -129,6 +136,10 @@ def test_live_graph_uses_epoch_indices_and_the_live_estimator_settings(tmp_path)
     assert all(nodes["gm_estimator"].params[k] == v for k, v in LIVE_ESTIMATOR.items())
     assert nodes["gm_camera_sim"].params["ground_truth"] and spec.exit_when == ["gm_camera_sim"]
     assert "/gt/body" in nodes["gm_recorder"].params["topics"]
+    # the recorder must hear ground truth from the first frame: the sim waits for it and the detector
+    assert nodes["gm_camera_sim"].params["wait_for_subscriptions"] == ["/gt/body=2", "/gt/camera_pose=2"]
+    unrecorded = {n.name: n for n in build_live_graph(camera_sim="bags/sample", detector="simulated").nodes}
+    assert unrecorded["gm_camera_sim"].params["wait_for_subscriptions"] == ["/gt/body=1", "/gt/camera_pose=1"]
     # gm-graph can run what gm-live builds, with the same overrides
     again = load_graph(yaml.safe_load(graph_yaml(spec)), ["gm_estimator.window_frames=30"])
     assert {n.name: n for n in again.nodes}["gm_estimator"].params["window_frames"] == 30

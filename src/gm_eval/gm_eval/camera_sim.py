@@ -63,6 +63,17 @@ def stamp_of_index(k: int, fps: float) -> int:
     return int(round(k * NS / fps))
 
 
+def parse_subscriber_counts(entries: list[str]) -> dict[str, int]:
+    """'TOPIC=N' strings -> {topic: N}; a bare 'TOPIC' means N = 1. Raises ValueError on a bad entry."""
+    counts = {}
+    for entry in entries:
+        topic, _, n = str(entry).partition("=")
+        if not topic.startswith("/") or (n and not n.isdigit()):
+            raise ValueError(f"wait_for_subscriptions entry {entry!r}: expected '/topic=N' with N a whole number")
+        counts[topic] = int(n) if n else 1
+    return counts
+
+
 def in_burst(pos: int, burst_at: int, burst_frames: int) -> bool:
     return burst_at >= 0 and burst_at <= pos < burst_at + burst_frames
 
@@ -164,6 +175,10 @@ class CameraSim(Node):
         self.wait_pubs = list(declare(self, "wait_for_publishers", [], "Topics that must have a publisher before "
                                       "the first frame (e.g. /estimator/global: the graph is up), within "
                                       "wait_for_subscribers_s."))
+        self.wait_subscribed = parse_subscriber_counts(declare(
+            self, "wait_for_subscriptions", [], "'TOPIC=N': a topic this node publishes that must have N "
+            "subscribers before the first frame (e.g. /gt/body=2: the simulated detector and a recorder), within "
+            "wait_for_subscribers_s."))
         self.duplicate_every = declare(self, "duplicate_every", 0, "Fault: publish every N-th frame twice with "
                                        "the same stamp (0 = off).", low=0, high=1000000)
         self.swap_every = declare(self, "swap_every", 0, "Fault: publish every N-th frame after the next one "
@@ -241,7 +256,9 @@ class CameraSim(Node):
 
         def ready():
             return (self.pub_image.get_subscription_count() > 0
-                    and all(self.count_publishers(t) > 0 for t in self.wait_pubs))
+                    and all(self.count_publishers(t) > 0 for t in self.wait_pubs)
+                    and all(self.count_subscribers(t) >= n for t, n in self.wait_subscribed.items()
+                            if t in self.pubs))
 
         while self.wait_subs > 0 and not ready() and time.monotonic() - t1 < self.wait_subs:
             if self._stop.wait(SLEEP_SLICE_S):

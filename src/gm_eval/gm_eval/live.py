@@ -118,12 +118,22 @@ def build_live_graph(*, image_topic: str = "/camera/image_raw", compressed: bool
         sim = {"bag": camera_sim, "fps": FPS, "loop": bool(loop), "output": sim_output,
                "ground_truth": detector == "simulated", "start_delay_s": 1.0, "wait_for_subscribers_s": 120.0,
                "wait_for_publishers": [ESTIMATE_TOPIC],
+               # ground truth is volatile: the recorder must hear it from the first frame, as the detector does
+               "wait_for_subscriptions": ground_truth_listeners(detector, record),
                **(sim_params or {})}
         if camera_info_topic:
             sim["camera_info_topic"] = camera_info_topic
         nodes.append(NodeSpec("gm_camera_sim", "gm_eval.camera_sim", sim))
     exit_when = ["gm_camera_sim"] if camera_sim and (not loop or (sim_params or {}).get("max_frames")) else []
     return GraphSpec(nodes, exit_when=exit_when, stop_delay_s=LIVE_ESTIMATOR["flush_idle_s"] + 2.0)
+
+
+def ground_truth_listeners(detector: str, record: str | None) -> list[str]:
+    """'TOPIC=N' for the camera sim's ground-truth topics: how many nodes of the live graph subscribe to each
+    (the simulated detector, and the recorder when there is one)."""
+    if detector != "simulated":
+        return []
+    return [f"{t}={1 + bool(record)}" for t in RECORDED_GT if t.startswith("/gt/")]
 
 
 BENCH_DOMAIN_BASE = 200
