@@ -140,8 +140,11 @@ def test_offline_estimator_starts_its_first_window_from_the_whole_bag_focal(tiny
     assert res.focal_prior == {"focal_px": pytest.approx(fe.focal_px), "rel_std": pytest.approx(fe.rel_std),
                                "pairs": fe.pairs_used}
     assert res.estimates[0].focal_px == pytest.approx(fe.focal_px, rel=1e-5)
+    # the odometry forms E and R-from-H with it from the first pair on, not from its initial guess
+    assert res.deltas[0].focal_px == pytest.approx(fe.focal_px)
     causal = estimate_bag(str(tiny_bag), str(run), cfg, progress=False, focal_lookahead=False)
     assert causal.focal_prior is None and len(causal.estimates) == len(res.estimates)
+    assert causal.deltas[0].focal_px != pytest.approx(fe.focal_px)
 
 
 def test_gm_run_gives_the_estimator_the_whole_bag_focal(tiny_bag, complete_run):
@@ -154,6 +157,11 @@ def test_gm_run_gives_the_estimator_the_whole_bag_focal(tiny_bag, complete_run):
     assert summary["focal_prior"]["focal_px"] == pytest.approx(fe.focal_px, abs=0.01)
     log = (out.parent / (out.name + ".logs") / "gm_estimator.log").read_text()
     assert f"focal prior {fe.focal_px:.1f} px" in log and "/odometry/focal is not used" in log
+    # the odometry node starts from it too: its first delta's E was formed with that focal
+    assert f"initial focal {fe.focal_px:.1f} px" in (out.parent / (out.name + ".logs") / "gm_odometry.log").read_text()
+    with BagReader(out) as r:
+        first = next(m for _, _, m in r.messages(["/odometry/delta"]))
+    assert first.focal_px == pytest.approx(fe.focal_px, rel=1e-4)
 
 
 def test_gm_run_makes_its_focal_pass_only_for_estimators_that_take_a_focal_prior():

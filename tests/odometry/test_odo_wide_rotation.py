@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from gm_odometry import synthetic as S
+from gm_odometry.model_selection import MODEL_HOMOGRAPHY
 from gm_odometry.odometry import OdometryParams, VisualOdometry
 from gm_odometry.wide_rotation import WIDE_ROTATION_SPAN, blend_orientations, rotation_angle_deg
 
@@ -76,3 +77,33 @@ def test_rotation_span_must_fit_the_frame_cache():
         OdometryParams(rotation_span=0)
     with pytest.raises(ValueError, match="rotation_span"):
         OdometryParams(rotation_span=50, cache_frames=20)
+
+
+def _wide_models_and_error(imgs, poses, wide_model):
+    vo = VisualOdometry(OdometryParams(rotation_span=WIDE_ROTATION_SPAN, wide_model=wide_model))
+    A = np.eye(3)
+    for k, im in enumerate(imgs):
+        d = vo.process(k, k, im)
+        if d is not None:
+            A = (d.R if d.valid else np.eye(3)) @ A
+    records = [vo._wide_pairs.get(key) for key in vo._wide_pairs.keys()]
+    selected = [r.cls.model for r in records]
+    used = [r.rotation_model for r in records]
+    return S.rotation_angle_deg(A, poses[-1][:3, :3].T @ poses[0][:3, :3]), selected, used
+
+
+def test_wide_pairs_take_the_rotation_of_their_fundamental_where_selection_chose_a_homography():
+    """A slowly translating camera: even 8 frames apart most pairs are explained by a homography, whose rotation
+    absorbs the translation; wide_model 'fundamental' takes those pairs' E rotation (gm_odometry.wide_rotation)."""
+    imgs, poses = S.translation_sequence(17, F, step=(0.0, -0.002, 0.002), yaw_deg=0.2)
+    err_h, selected, used_h = _wide_models_and_error(imgs, poses, "selected")
+    err_f, _, used_f = _wide_models_and_error(imgs, poses, "fundamental")
+    assert set(selected) == {MODEL_HOMOGRAPHY}, selected  # the case this is for: 2 mm per frame
+    assert used_h == selected and MODEL_HOMOGRAPHY not in used_f
+    # 0.50 -> 0.44 deg after 16 frames here; on the mocap bags the estimator gained more (README)
+    assert err_f < 0.95 * err_h, (err_f, err_h)
+
+
+def test_wide_model_is_checked():
+    with pytest.raises(ValueError, match="wide_model"):
+        OdometryParams(wide_model="essential")

@@ -137,6 +137,9 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
     nodes = [recorder, with_downstream_wait(det, listeners)]
     odometry = NodeSpec("gm_odometry", "gm_odometry.node", {"compressed_topic": IMAGE_TOPIC,
                                                             "image_queue_depth": ODOMETRY_QUEUE_DEPTH})
+    prior_px = float((estimator_params or {}).get("focal_prior_px") or 0.0)
+    if prior_px > 0:  # E and R-from-H need the focal from the first pair on, not only the estimator
+        odometry.params["focal_px"] = prior_px
     if uses_odometry:
         nodes.append(odometry)
     pace = {"pace_topics": [ODOMETRY_TOPIC], "max_ahead": PACE_MAX_AHEAD}

@@ -64,7 +64,8 @@ def gric(err_sq: np.ndarray, sigma: float, d: int, k: int, r: int = 4) -> float:
 class PairClassification:
     """Decision for one frame pair. model: MODEL_* constant; reason: human-readable why; median_shift_px;
     num_matches; gric_f / gric_h / sigma_px (nan when not computed); result: the chosen model's unbiased
-    RansacResult (None for static / invalid)."""
+    RansacResult (None for static / invalid); fundamental: the unbiased F RansacResult whichever model was chosen
+    (None where no F was fitted: too few matches, static), for the wide pairs' rotations (wide_rotation.py)."""
 
     model: int
     reason: str
@@ -74,6 +75,7 @@ class PairClassification:
     gric_h: float = float("nan")
     sigma_px: float = float("nan")
     result: Optional[RansacResult] = None
+    fundamental: Optional[RansacResult] = None
 
 
 def median_shift(pts_a: np.ndarray, pts_b: np.ndarray) -> float:
@@ -117,5 +119,5 @@ def classify_pair(pts_a: np.ndarray, pts_b: np.ndarray, C: np.ndarray, ransac: R
         model, res, why = MODEL_FUNDAMENTAL, res_f, "fundamental (GRIC_F < GRIC_H)"
     if res.n_inliers < sel.min_inliers:
         return PairClassification(MODEL_NONE, f"too few inliers ({res.n_inliers} < {sel.min_inliers})", n, shift,
-                                  g_f, g_h, sigma, None)
-    return PairClassification(model, why, n, shift, g_f, g_h, sigma, res)
+                                  g_f, g_h, sigma, None, res_f)
+    return PairClassification(model, why, n, shift, g_f, g_h, sigma, res, res_f)

@@ -16,7 +16,8 @@ publishes best effort); with a small ``image_queue_depth`` the node then process
 can and never builds a backlog. Counters, rates and times go to /diagnostics (gm_estimator.diagnostics).
 The node keeps a map index <-> stamp; BiasTarget.frame_indices are interpreted in this index space, which matches the rest of the
 graph when every node counts frames of the same stream (CONVENTIONS.md: frame_index first, stamp second).
-Focal: initial guess from ``vfov_deg`` (70 deg); the BiasTarget's focal_px is adopted when
+Focal: initial guess ``focal_px`` when given (gm-run passes its whole-bag self-calibration), else from ``vfov_deg``
+(70 deg); the BiasTarget's focal_px is adopted when
 ``adopt_estimator_focal``. CameraInfo is read only when ``known_intrinsics`` is true. Ground-truth topics
 (/gt/...) are refused.
 """
@@ -46,7 +47,8 @@ from .image_decode import ImageDecodeError, decode_compressed, decode_image
 from .model_selection import SelectionParams
 from .focal_tracker import STREAM_CACHE_FUNDAMENTALS, FocalTracker
 from .odometry import Delta, OdometryParams, VisualOdometry, answer_bias_target
-from .wide_rotation import DEFAULT_MAX_DISAGREEMENT_DEG, DEFAULT_ROTATION_SPAN, DEFAULT_WIDE_WEIGHT
+from .wide_rotation import (DEFAULT_MAX_DISAGREEMENT_DEG, DEFAULT_ROTATION_SPAN, DEFAULT_WIDE_MODEL,
+                            DEFAULT_WIDE_WEIGHT)
 
 #: Bound of the index <-> stamp map (frames).
 _STAMP_MAP_SIZE = 2000
@@ -134,6 +136,8 @@ class OdometryNode(Node):
         dp("static_shift_px", 0.3, _float(0.0, 100.0, "median shift (px) below which the pair is static"))
         dp("gric_margin", 0.0, _float(-10.0, 10.0, "per-match GRIC margin; > 0 favours homography"))
         dp("vfov_deg", 70.0, _float(5.0, 175.0, "initial focal guess as vertical field of view (deg)"))
+        dp("focal_px", 0.0, _float(0.0, 1e6, "initial focal guess in px, e.g. a self-calibration over the whole "
+                                             "recording (0 = from vfov_deg)"))
         dp("known_intrinsics", False, _str("if true, read the focal from CameraInfo (never otherwise)"))
         dp("camera_info_topic", "/camera/camera_info", _str("CameraInfo topic, only with known_intrinsics"))
         dp("adopt_estimator_focal", True, _str("use BiasTarget.focal_px as the current focal from then on"))
@@ -150,6 +154,8 @@ class OdometryNode(Node):
                                                           "homography pitch drift; 1 = consecutive pairs only)"))
         dp("wide_weight", DEFAULT_WIDE_WEIGHT, _float(0.0, 1.0, "weight of the wide pair's orientation against the "
                                                       "consecutive pair's"))
+        dp("wide_model", DEFAULT_WIDE_MODEL, _str("which model of the wide pair gives its rotation: 'fundamental' "
+                                                  "(also where selection chose a homography) or 'selected'"))
         dp("max_disagreement_deg", DEFAULT_MAX_DISAGREEMENT_DEG, _float(0.01, 180.0, "a wide rotation further than "
                                                                         "this from the pair's own is not taken"))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
@@ -175,9 +181,9 @@ class OdometryNode(Node):
                                 lo_iterations=g("lo_iterations"), s_rt=g("s_rt"), seed=g("seed")),
             selection=SelectionParams(min_matches=g("min_matches"), min_inliers=g("min_inliers"),
                                       static_shift_px=g("static_shift_px"), gric_margin=g("gric_margin")),
-            vfov_deg=g("vfov_deg"), cache_pairs=g("cache_pairs"), cache_frames=g("cache_pairs") + 1,
+            vfov_deg=g("vfov_deg"), focal_px=g("focal_px") or None, cache_pairs=g("cache_pairs"), cache_frames=g("cache_pairs") + 1,
             cache_fundamentals=STREAM_CACHE_FUNDAMENTALS, rotation_span=g("rotation_span"),
-            wide_weight=g("wide_weight"), max_disagreement_deg=g("max_disagreement_deg"))
+            wide_weight=g("wide_weight"), max_disagreement_deg=g("max_disagreement_deg"), wide_model=g("wide_model"))
         self.vo = VisualOdometry(params)
         self._adopt_focal = bool(g("adopt_estimator_focal"))
         self._count = 0
@@ -209,7 +215,9 @@ class OdometryNode(Node):
         if g("known_intrinsics"):
             self.create_subscription(CameraInfo, topics["camera_info_topic"], self._on_info, 1)
         self.get_logger().info(f"gm_odometry up: images {topics['image_topic']}, deltas {topics['delta_topic']}, "
-                               f"initial vfov {g('vfov_deg')} deg, internal height {g('internal_height')} px")
+                               f"initial focal " + (f"{g('focal_px'):.1f} px" if g("focal_px") else
+                                                    f"from vfov {g('vfov_deg')} deg")
+                               + f", internal height {g('internal_height')} px")
 
     # ------------------------------------------------------------------------------------------ helpers
     def _bad_image(self, kind: str, text: str) -> None:

@@ -29,7 +29,8 @@ from gm_estimator.geometry import focal_from_vfov  # noqa: F401 (re-exported for
 from .self_calibration import FocalEstimate, SelfCalibParams, design_conditioning
 from .self_calibration import estimate_focal as _focal_from_fundamentals
 from .self_calibration import estimate_focal_rotating as _focal_from_homographies
-from .wide_rotation import (DEFAULT_MAX_DISAGREEMENT_DEG, DEFAULT_ROTATION_SPAN, DEFAULT_WIDE_WEIGHT,
+from .wide_rotation import (DEFAULT_MAX_DISAGREEMENT_DEG, DEFAULT_ROTATION_SPAN, DEFAULT_WIDE_MODEL,
+                            DEFAULT_WIDE_WEIGHT, WIDE_MODELS,
                             blend_orientations, delta_from_orientations, rotation_angle_deg)
 
 #: Default initial vertical field of view when the focal is unknown (DESIGN/brief: 70 deg).
@@ -103,7 +104,8 @@ class OdometryParams:
     focal_estimate_rotating() (LRU, independent of release()). rotation_span: a pair's rotation is blended (weight
     wide_weight) with that of the pair (the frame processed rotation_span frames earlier, this frame) where that
     one is valid (1: the pair's own only; default 8, wide_rotation.py says why and what was measured);
-    max_disagreement_deg: a wide rotation further than this from the pair's own is not taken."""
+    max_disagreement_deg: a wide rotation further than this from the pair's own is not taken; wide_model: which of
+    the wide pair's models gives its rotation ("fundamental" or "selected", wide_rotation.py)."""
 
     features: FeatureParams = field(default_factory=FeatureParams)
     ransac: RansacParams = field(default_factory=RansacParams)
@@ -116,6 +118,7 @@ class OdometryParams:
     rotation_span: int = DEFAULT_ROTATION_SPAN
     max_disagreement_deg: float = DEFAULT_MAX_DISAGREEMENT_DEG
     wide_weight: float = DEFAULT_WIDE_WEIGHT
+    wide_model: str = DEFAULT_WIDE_MODEL
 
     def __post_init__(self):
         if not 1 <= int(self.rotation_span) < int(self.cache_frames):
@@ -123,16 +126,28 @@ class OdometryParams:
                              f"got {self.rotation_span}")
         if not 0.0 <= self.wide_weight <= 1.0:
             raise ValueError(f"wide_weight must be in [0, 1], got {self.wide_weight}")
+        if self.wide_model not in WIDE_MODELS:
+            raise ValueError(f"wide_model {self.wide_model!r}: one of {', '.join(WIDE_MODELS)}")
         if not self.max_disagreement_deg > 0:
             raise ValueError(f"max_disagreement_deg must be > 0, got {self.max_disagreement_deg}")
 
 
 @dataclass
 class _PairRecord:
+    """rotation_model: the model whose RANSAC gives a wide pair's rotation (cls.model unless the wide pair takes
+    its F where the selection chose H, OdometryParams.wide_model)."""
+
     matches: Matches
     cls: PairClassification
     stamp_a: Any
     stamp_b: Any
+    rotation_model: Optional[int] = None
+
+    def rotation_result(self) -> Optional[RansacResult]:
+        """The unbiased RANSAC of rotation_model."""
+        if self.rotation_model == MODEL_FUNDAMENTAL and self.cls.model != MODEL_FUNDAMENTAL:
+            return self.cls.fundamental
+        return self.cls.result
 
 
 def _pair_seed(a: int, b: int) -> int:
@@ -221,7 +236,7 @@ class VisualOdometry:
         R_wide = None
         if span > 1 and partner != prev:
             wide = self._wide_record(partner, frame_index)
-            R_wide = _rotation_of(wide.cls.model, wide.cls.result) if wide is not None else None
+            R_wide = _rotation_of(wide.rotation_model, wide.rotation_result()) if wide is not None else None
         self.last_timing["wide"] = time.perf_counter() - t2
         A = self._orient(delta, self._orientation.get(prev), self._orientation.get(partner), R_wide,
                          len(self._recent) - self._recent.index(partner))
@@ -241,9 +256,17 @@ class VisualOdometry:
         if fa is None or fb is None or fa[0].image_size != fb[0].image_size:
             return None
         m, cls = self._match_and_classify(a, b, fa[0], fb[0])
-        rec = _PairRecord(m, cls, fa[1], fb[1])
+        rec = _PairRecord(m, cls, fa[1], fb[1], self._wide_rotation_model(cls))
         self._wide_pairs.put((a, b), rec)
         return rec
+
+    def _wide_rotation_model(self, cls: PairClassification) -> int:
+        """The model whose rotation a wide pair contributes (OdometryParams.wide_model, wide_rotation.py)."""
+        f = cls.fundamental
+        if (self.params.wide_model == "fundamental" and cls.model == MODEL_HOMOGRAPHY and f is not None
+                and f.n_inliers >= self.params.selection.min_inliers):
+            return MODEL_FUNDAMENTAL
+        return cls.model
 
     def _orient(self, d: Delta, A_prev: Optional[np.ndarray], A_partner: Optional[np.ndarray],
                 R_wide: Optional[np.ndarray], span: int) -> np.ndarray:
@@ -354,19 +377,21 @@ class VisualOdometry:
                 wide = self._wide_record(idx[j], b)
                 if wide is not None:
                     R_w, t_w = delta_from_poses(poses[j], poses[k + 1])
-                    R_wide = _rotation_of(wide.cls.model, self._biased(wide, idx[j], b, focal, PoseTarget(R_w, t_w),
-                                                                       bias_weight))
+                    R_wide = _rotation_of(wide.rotation_model, self._biased(
+                        wide, idx[j], b, focal, PoseTarget(R_w, t_w), bias_weight, wide.rotation_model))
             if a in orientation:
                 orientation[b] = self._orient(d, orientation[a], orientation.get(idx[j]), R_wide, k + 1 - j)
             out.append(d)
         return out
 
     def _biased(self, rec: _PairRecord, a: int, b: int, focal: float, target: PoseTarget,
-                bias_weight: float) -> Optional[RansacResult]:
-        """The biased RANSAC (eq. 5.23) of a cached pair in its unbiased model; None for static / invalid."""
-        if rec.cls.model not in (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY):
+                bias_weight: float, model: Optional[int] = None) -> Optional[RansacResult]:
+        """The biased RANSAC (eq. 5.23) of a cached pair in its unbiased model (or ``model``); None for static /
+        invalid."""
+        model = rec.cls.model if model is None else model
+        if model not in (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY):
             return None
-        kind = MODEL_F if rec.cls.model == MODEL_FUNDAMENTAL else MODEL_H
+        kind = MODEL_F if model == MODEL_FUNDAMENTAL else MODEL_H
         return run_ransac(kind, rec.matches.pts_a, rec.matches.pts_b, self._C(focal), self.params.ransac,
                           model_seed(self.params.ransac.seed, kind, _pair_seed(a, b)), target, float(bias_weight))
 

@@ -32,6 +32,16 @@ WIDE_ROTATION_SPAN = 8
 #: to be taken; beyond it the wide pair is a mismatch (or the chain broke) and the consecutive rotation stands.
 #: Consecutive homography pairs of a translating camera are off by ~0.5 deg, so 2 deg keeps every honest case.
 DEFAULT_MAX_DISAGREEMENT_DEG = 2.0
+#: Which model of the wide pair gives its rotation: "fundamental" (its F RANSAC's, also where model selection
+#: chose H, as long as F has enough inliers) or "selected" (the model selection's choice). Why: a translating
+#: camera over a floor and walls is often explained by a homography even 8 frames apart, and the rotation of
+#: that H absorbs the translation as pitch. On the mocap bag 07_08 (radial, all pairs H) the 8-frame pairs'
+#: rotations from H were 0.41 deg off (median; pitch +0.042 deg/frame), from E 0.11 deg (+0.007 deg/frame; a
+#: throw-away script with OpenCV's SIFT, findHomography and findEssentialMat at the true focal, eighteenth
+#: session). For a camera that only turns E still fixes R (only t is free); its twisted-pair flip is caught by
+#: max_disagreement_deg.
+WIDE_MODELS = ("fundamental", "selected")
+DEFAULT_WIDE_MODEL = "fundamental"
 #: Default weight of the wide pair's orientation against the consecutive pair's (slerp between the two):
 #: the wide pairs alone make span interleaved chains that drift apart, the consecutive link ties them.
 DEFAULT_WIDE_WEIGHT = 0.8
