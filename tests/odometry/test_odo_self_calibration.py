@@ -224,3 +224,28 @@ def test_the_tracker_estimates_on_demand_from_the_pairs_after_its_last_update():
     est = tracker.estimate_now()
     assert est.well_posed and abs(est.focal_px / f - 1.0) < 0.03, est
     assert tracker.latest is est and vo.focal_px == pytest.approx(est.focal_px)
+
+
+def test_a_focal_only_pass_describes_every_second_frame_and_estimates_as_the_full_odometry():
+    """The whole-bag focal pass (gm_eval.offline.whole_bag_focal) needs features only of the frames of its
+    8-frame pairs (FocalTracker.uses_frame): with VisualOdometry.add_features on those alone it makes the same
+    estimate as the full odometry, which also pairs consecutive frames."""
+    from gm_odometry.focal_tracker import FocalTracker
+    imgs, _ = S.rotation_sequence(41, 560.0)
+    estimates, described = [], []
+    for full in (True, False):
+        vo = VisualOdometry(OdometryParams())
+        tracker = FocalTracker(vo, span=8, stride=2, update_every=10)
+        n = 0
+        for k, im in enumerate(imgs):
+            if full:
+                vo.process(k, k, im)
+            elif tracker.uses_frame(k):
+                vo.add_features(k, k, im)
+                n += 1
+            tracker.after_frame(k)
+        estimates.append(tracker.estimate_now())
+        described.append(n)
+    assert described[1] == 21  # frames 0, 2, ..., 40
+    assert estimates[0].well_posed and estimates[1].focal_px == estimates[0].focal_px
+    assert estimates[1].pairs_used == estimates[0].pairs_used

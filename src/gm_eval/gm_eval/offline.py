@@ -79,15 +79,23 @@ def usable_focal(fe) -> bool:
     return usable_as_prior(fe)
 
 
+def stream_odometry(params: dict | None = None):
+    """A VisualOdometry set up as the odometry node's: the node's F cache for the self-calibration, then the
+    OdometryParams overrides ``params`` (``--odometry-set``)."""
+    from gm_odometry.focal_tracker import STREAM_CACHE_FUNDAMENTALS
+    from gm_odometry.odometry import OdometryParams, VisualOdometry
+
+    return VisualOdometry(OdometryParams(**{"cache_fundamentals": STREAM_CACHE_FUNDAMENTALS, **(params or {})}))
+
+
 class OfflineOdometry:
     """VisualOdometry driven like the odometry node: unbiased per frame, biased re-runs on request."""
 
     def __init__(self, adopt_focal: bool = True, self_calibrate: bool = True, params: dict | None = None):
         """params: OdometryParams fields to override (e.g. rotation_span), as the node's parameters."""
-        from gm_odometry.focal_tracker import STREAM_CACHE_FUNDAMENTALS, FocalTracker
-        from gm_odometry.odometry import OdometryParams, VisualOdometry
+        from gm_odometry.focal_tracker import FocalTracker
 
-        self.vo = VisualOdometry(OdometryParams(**{"cache_fundamentals": STREAM_CACHE_FUNDAMENTALS, **(params or {})}))
+        self.vo = stream_odometry(params)
         self.focal = FocalTracker(self.vo) if self_calibrate else None
         self.adopt_focal = adopt_focal
         self.unbiased = []
@@ -129,14 +137,20 @@ def bag_images(bag: str, progress: bool, desc: str):
 
 def whole_bag_focal(bag: str, odometry_params: dict | None = None, progress: bool = True):
     """Odometry's focal self-calibration over every frame of a recorded bag, or None where it gives no usable
-    prior. An odometry pass of its own (its state is not the estimator run's): ~0.06 s per frame here, 8.6 s of
-    a 62 s gm-estimate run on a 151-frame dev bag (cProfile, seventeenth session)."""
+    prior. An odometry of its own (its state is not the estimator run's) that decodes, describes and pairs only
+    the frames of the self-calibration pairs (``FocalTracker.uses_frame``: every second frame) and makes no
+    deltas. The full odometry took ~0.06 s per frame here (8.6 s of a 62 s gm-estimate run on a 151-frame dev
+    bag, cProfile, seventeenth session)."""
+    from gm_odometry.focal_tracker import FocalTracker
     from gm_odometry.image_decode import decode_compressed
 
-    odo = OfflineOdometry(params=odometry_params)
+    vo = stream_odometry(odometry_params)
+    tracker = FocalTracker(vo)
     for k, stamp_ns, msg in bag_images(bag, progress, "gm-estimate focal pass"):
-        odo.process(k, stamp_ns, decode_compressed(msg))
-    fe = odo.focal.estimate_now()  # the last frames after the tracker's last periodic update count too
+        if tracker.uses_frame(k):
+            vo.add_features(k, stamp_ns, decode_compressed(msg))
+        tracker.after_frame(k)
+    fe = tracker.estimate_now()  # the last frames after the tracker's last periodic update count too
     return fe if usable_focal(fe) else None
 
 

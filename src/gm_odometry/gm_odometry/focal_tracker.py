@@ -48,6 +48,12 @@ class FocalTracker:
         if self.span >= self.vo.params.cache_frames:
             raise ValueError(f"focal span {self.span} needs more cached frames than {self.vo.params.cache_frames}")
 
+    def uses_frame(self, frame_index: int) -> bool:
+        """Whether after_frame ever pairs this frame (as the later frame i or the earlier i - span); a pass that
+        only self-calibrates needs no features of the others (VisualOdometry.add_features)."""
+        i = int(frame_index)
+        return i % self.stride == 0 or (i + self.span) % self.stride == 0
+
     def after_frame(self, frame_index: int) -> Optional[FocalEstimate]:
         """Call after ``vo.process(frame_index, ...)``. Returns a new estimate when one was computed."""
         i = int(frame_index)

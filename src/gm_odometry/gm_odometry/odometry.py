@@ -200,14 +200,10 @@ class VisualOdometry:
         return intrinsics(f, self._image_size)
 
     # -------------------------------------------------------------------------------------------- process
-    def process(self, frame_index: int, stamp: Any, image_gray: np.ndarray) -> Optional[Delta]:
-        """Add one frame; returns the Delta of (previous processed frame -> this frame), None for the first.
-
-        image_gray: (H, W) uint8 (or anything FeatureExtractor.detect accepts). Never raises on bad content:
-        a textureless image yields an invalid Delta with a reason.
-        """
-        import time
-        frame_index = int(frame_index)
+    def add_features(self, frame_index: int, stamp: Any, image_gray: np.ndarray) -> Features:
+        """Detect and cache one frame's features without pairing it (no Delta, no chained orientation); process()
+        does this first. Alone, for passes that need only chosen pairs (match_pair), such as the focal
+        self-calibration over a whole recording. image_gray: (H, W) uint8."""
         img = np.asarray(image_gray)
         size = (int(img.shape[1]), int(img.shape[0]))
         if self._image_size != size:
@@ -217,10 +213,21 @@ class VisualOdometry:
             self._image_size = size
         if self._focal is None:
             self._focal = focal_from_vfov(self.params.vfov_deg, size[1])
-        t0 = time.perf_counter()
         feats = self._extractor.detect(img)
+        self._frames.put(int(frame_index), (feats, stamp))
+        return feats
+
+    def process(self, frame_index: int, stamp: Any, image_gray: np.ndarray) -> Optional[Delta]:
+        """Add one frame; returns the Delta of (previous processed frame -> this frame), None for the first.
+
+        image_gray: (H, W) uint8 (or anything FeatureExtractor.detect accepts). Never raises on bad content:
+        a textureless image yields an invalid Delta with a reason.
+        """
+        import time
+        frame_index = int(frame_index)
+        t0 = time.perf_counter()
+        feats = self.add_features(frame_index, stamp, image_gray)
         t1 = time.perf_counter()
-        self._frames.put(frame_index, (feats, stamp))
         prev, self._last = self._last, frame_index
         self.last_timing = {"detect": t1 - t0, "match": 0.0, "ransac": 0.0, "wide": 0.0}
         if prev is None or prev == frame_index:
