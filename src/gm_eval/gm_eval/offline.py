@@ -154,6 +154,11 @@ def whole_bag_focal(bag: str, odometry_params: dict | None = None, progress: boo
     return fe if usable_focal(fe) else None
 
 
+def focal_prior_summary(fe) -> dict:
+    """What gm-estimate and gm-run report of a whole-bag focal prior: focal_px, rel_std, pairs."""
+    return {"focal_px": float(fe.focal_px), "rel_std": float(fe.rel_std), "pairs": int(fe.pairs_used)}
+
+
 class OfflineResult(NamedTuple):
     """What :func:`estimate_bag` returns."""
 
@@ -198,8 +203,7 @@ def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | Non
         if k in by_index:
             est.add_frame(by_index[k])
     est.finish()
-    prior = None if ahead is None else {"focal_px": float(ahead.focal_px), "rel_std": float(ahead.rel_std),
-                                        "pairs": int(ahead.pairs_used)}
+    prior = None if ahead is None else focal_prior_summary(ahead)
     return OfflineResult(out, est.reports, odo.unbiased if odo else [], detector, prior)
 
 

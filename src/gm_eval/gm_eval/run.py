@@ -242,7 +242,7 @@ def whole_bag_focal_params(bag: str, params: dict) -> tuple[dict, dict | None]:
     """The estimator parameters with odometry's focal self-calibration over the whole bag filled in
     (``focal_prior_*``, see the estimator node), and what gm-run reports about it (None: no usable estimate,
     or a bag that cannot be read to its end, which is warned about; the estimator then takes the running ones)."""
-    from gm_eval.offline import whole_bag_focal
+    from gm_eval.offline import focal_prior_summary, whole_bag_focal
 
     t0 = time.monotonic()
     try:
@@ -255,8 +255,9 @@ def whole_bag_focal_params(bag: str, params: dict) -> tuple[dict, dict | None]:
         return params, None
     p = dict(params, focal_prior_px=float(fe.focal_px), focal_prior_rel_std=float(fe.rel_std),
              focal_prior_pairs=int(fe.pairs_used))
-    return p, {"focal_px": round(float(fe.focal_px), 2), "rel_std": round(float(fe.rel_std), 4),
-               "pairs": int(fe.pairs_used), "seconds": round(time.monotonic() - t0, 2)}
+    summary = focal_prior_summary(fe)
+    return p, {"focal_px": round(summary["focal_px"], 2), "rel_std": round(summary["rel_std"], 4),
+               "pairs": summary["pairs"], "seconds": round(time.monotonic() - t0, 2)}
 
 
 def known_camera_params(bag: str, params: dict) -> tuple[dict, dict]:
