@@ -88,7 +88,7 @@ def _wide_models_and_error(imgs, poses, wide_model):
             A = (d.R if d.valid else np.eye(3)) @ A
     records = [vo._wide_pairs.get(key) for key in vo._wide_pairs.keys()]
     selected = [r.cls.model for r in records]
-    used = [r.rotation_model for r in records]
+    used = [vo._wide_rotation(r.cls)[0] for r in records]
     return S.rotation_angle_deg(A, poses[-1][:3, :3].T @ poses[0][:3, :3]), selected, used
 
 

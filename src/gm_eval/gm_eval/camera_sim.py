@@ -219,6 +219,10 @@ class CameraSim(Node):
             for t, cls in ((GT_BODY_TOPIC, GroundTruthBody), (GT_CAMERA_TOPIC, PoseStamped)):
                 if t not in missing:
                     self.pubs[t] = (self.create_publisher(cls, t, small_qos), cls)
+        for t in self.wait_subscribed:
+            if t not in self.pubs:  # a typo, or a topic the bag lacks: say so rather than skip it unnoticed
+                self.get_logger().warning(f"wait_for_subscriptions: this node does not publish {t}; not waiting "
+                                          "for its subscribers")
         self.done = False
         self.published = 0
         self._stop = threading.Event()

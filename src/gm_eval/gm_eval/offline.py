@@ -190,8 +190,7 @@ def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | Non
     ahead = whole_bag_focal(bag, odometry_params, progress) if odo is not None and focal_lookahead else None
     if ahead is not None:
         est.set_focal_prior(ahead.focal_px, ahead.rel_std, ahead.pairs_used)
-        if usable_focal(ahead):  # odometry's E and R-from-H need the focal too, from the first pair on
-            odo.vo.set_focal(ahead.focal_px)
+        odo.vo.set_focal(ahead.focal_px)  # odometry's E and R-from-H need it too, from the first pair on
     for k, stamp_ns, msg in bag_images(bag, progress, "gm-estimate"):
         if odo is not None:
             d, fe = odo.process(k, stamp_ns, decode_compressed(msg))

@@ -181,7 +181,8 @@ class OdometryNode(Node):
                                 lo_iterations=g("lo_iterations"), s_rt=g("s_rt"), seed=g("seed")),
             selection=SelectionParams(min_matches=g("min_matches"), min_inliers=g("min_inliers"),
                                       static_shift_px=g("static_shift_px"), gric_margin=g("gric_margin")),
-            vfov_deg=g("vfov_deg"), focal_px=g("focal_px") or None, cache_pairs=g("cache_pairs"), cache_frames=g("cache_pairs") + 1,
+            vfov_deg=g("vfov_deg"), focal_px=g("focal_px") or None, cache_pairs=g("cache_pairs"),
+            cache_frames=g("cache_pairs") + 1,
             cache_fundamentals=STREAM_CACHE_FUNDAMENTALS, rotation_span=g("rotation_span"),
             wide_weight=g("wide_weight"), max_disagreement_deg=g("max_disagreement_deg"), wide_model=g("wide_model"))
         self.vo = VisualOdometry(params)
@@ -215,8 +216,8 @@ class OdometryNode(Node):
         if g("known_intrinsics"):
             self.create_subscription(CameraInfo, topics["camera_info_topic"], self._on_info, 1)
         self.get_logger().info(f"gm_odometry up: images {topics['image_topic']}, deltas {topics['delta_topic']}, "
-                               f"initial focal " + (f"{g('focal_px'):.1f} px" if g("focal_px") else
-                                                    f"from vfov {g('vfov_deg')} deg")
+                               "initial focal " + (f"{g('focal_px'):.1f} px" if g("focal_px") else
+                                                   f"from vfov {g('vfov_deg')} deg")
                                + f", internal height {g('internal_height')} px")
 
     # ------------------------------------------------------------------------------------------ helpers

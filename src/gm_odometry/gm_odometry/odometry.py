@@ -134,20 +134,10 @@ class OdometryParams:
 
 @dataclass
 class _PairRecord:
-    """rotation_model: the model whose RANSAC gives a wide pair's rotation (cls.model unless the wide pair takes
-    its F where the selection chose H, OdometryParams.wide_model)."""
-
     matches: Matches
     cls: PairClassification
     stamp_a: Any
     stamp_b: Any
-    rotation_model: Optional[int] = None
-
-    def rotation_result(self) -> Optional[RansacResult]:
-        """The unbiased RANSAC of rotation_model."""
-        if self.rotation_model == MODEL_FUNDAMENTAL and self.cls.model != MODEL_FUNDAMENTAL:
-            return self.cls.fundamental
-        return self.cls.result
 
 
 def _pair_seed(a: int, b: int) -> int:
@@ -243,7 +233,7 @@ class VisualOdometry:
         R_wide = None
         if span > 1 and partner != prev:
             wide = self._wide_record(partner, frame_index)
-            R_wide = _rotation_of(wide.rotation_model, wide.rotation_result()) if wide is not None else None
+            R_wide = _rotation_of(*self._wide_rotation(wide.cls)) if wide is not None else None
         self.last_timing["wide"] = time.perf_counter() - t2
         A = self._orient(delta, self._orientation.get(prev), self._orientation.get(partner), R_wide,
                          len(self._recent) - self._recent.index(partner))
@@ -263,17 +253,18 @@ class VisualOdometry:
         if fa is None or fb is None or fa[0].image_size != fb[0].image_size:
             return None
         m, cls = self._match_and_classify(a, b, fa[0], fb[0])
-        rec = _PairRecord(m, cls, fa[1], fb[1], self._wide_rotation_model(cls))
+        rec = _PairRecord(m, cls, fa[1], fb[1])
         self._wide_pairs.put((a, b), rec)
         return rec
 
-    def _wide_rotation_model(self, cls: PairClassification) -> int:
-        """The model whose rotation a wide pair contributes (OdometryParams.wide_model, wide_rotation.py)."""
+    def _wide_rotation(self, cls: PairClassification) -> tuple[int, Optional[RansacResult]]:
+        """The model whose rotation a wide pair contributes and its unbiased RANSAC: the selected one, or its F
+        where the selection chose H (OdometryParams.wide_model, wide_rotation.py)."""
         f = cls.fundamental
         if (self.params.wide_model == "fundamental" and cls.model == MODEL_HOMOGRAPHY and f is not None
                 and f.n_inliers >= self.params.selection.min_inliers):
-            return MODEL_FUNDAMENTAL
-        return cls.model
+            return MODEL_FUNDAMENTAL, f
+        return cls.model, cls.result
 
     def _orient(self, d: Delta, A_prev: Optional[np.ndarray], A_partner: Optional[np.ndarray],
                 R_wide: Optional[np.ndarray], span: int) -> np.ndarray:
@@ -384,8 +375,9 @@ class VisualOdometry:
                 wide = self._wide_record(idx[j], b)
                 if wide is not None:
                     R_w, t_w = delta_from_poses(poses[j], poses[k + 1])
-                    R_wide = _rotation_of(wide.rotation_model, self._biased(
-                        wide, idx[j], b, focal, PoseTarget(R_w, t_w), bias_weight, wide.rotation_model))
+                    model, _ = self._wide_rotation(wide.cls)
+                    R_wide = _rotation_of(model, self._biased(wide, idx[j], b, focal, PoseTarget(R_w, t_w),
+                                                              bias_weight, model))
             if a in orientation:
                 orientation[b] = self._orient(d, orientation[a], orientation.get(idx[j]), R_wide, k + 1 - j)
             out.append(d)
