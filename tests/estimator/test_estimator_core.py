@@ -64,6 +64,47 @@ def test_lift_translation_recovers_the_pelvis_position_from_noise_free_detection
     assert np.allclose(est, tau, atol=1e-9)
 
 
+def _leaning_walker_local3d(lean_deg: float, facing_cam: np.ndarray, T: int = 6) -> np.ndarray:
+    """(T, 33, 3) camera-axes landmarks (x right, y down, z forward) of a body whose torso and legs both lean
+    ``lean_deg`` forward, facing ``facing_cam`` (a horizontal camera-axes direction); only hips, shoulders
+    and ankles are set (up_in_camera's landmarks)."""
+    up = np.array([0.0, -1.0, 0.0])
+    fwd = facing_cam / np.linalg.norm(facing_cam)
+    left = np.cross(up, fwd)  # forward = left x up
+    a = math.radians(lean_deg)
+    axis = math.cos(a) * up + math.sin(a) * fwd  # the leaning body's long axis
+    p = np.zeros((T, 33, 3))
+    for t in range(T):
+        p[t, init.L_HIP], p[t, init.R_HIP] = 0.1 * left, -0.1 * left
+        p[t, init.L_SHO], p[t, init.R_SHO] = 0.5 * axis + 0.2 * left, 0.5 * axis - 0.2 * left
+        p[t, init.L_ANK], p[t, init.R_ANK] = -0.85 * axis + 0.1 * left, -0.85 * axis - 0.1 * left
+    return p
+
+
+@pytest.mark.parametrize("facing", [(0.0, 0.0, 1.0), (0.0, 0.0, -1.0), (1.0, 0.0, 1.0)])
+def test_up_cue_turns_the_walking_lean_back_to_the_vertical(facing):
+    """initialisation step 2: torso and legs lean forward in walking; turned back by up_lean_deg, the first
+    window's world up is the true vertical whichever way the person faces (camera level, -y up)."""
+    l3 = _leaning_walker_local3d(2.5, np.array(facing))
+    conf = np.ones(l3.shape[:2])
+    det = np.ones(l3.shape[0], bool)
+    up_true = np.array([0.0, -1.0, 0.0])
+    raw = init.up_in_camera(l3, conf, det)
+    corrected = init.up_in_camera(l3, conf, det, lean_deg=2.5)
+    assert math.degrees(math.acos(raw @ up_true)) == pytest.approx(2.5, abs=1e-6)
+    assert math.degrees(math.acos(min(1.0, corrected @ up_true))) < 1e-6
+
+
+def test_lean_back_leaves_up_alone_at_zero_lean():
+    up = np.array([0.1, -0.99, 0.05]) / np.linalg.norm([0.1, -0.99, 0.05])
+    assert np.array_equal(init.lean_back(up, np.array([1.0, 0.0, 0.0]), 0.0), up)
+
+
+def test_config_rejects_an_up_lean_beyond_a_posture():
+    with pytest.raises(ValueError, match="up_lean_deg"):
+        EstimatorConfig(up_lean_deg=45.0)
+
+
 def test_stance_foot_path_recovers_a_camera_moving_past_a_static_foot():
     """A foot that stays put in the world fixes the camera's translation (initialisation step 3)."""
     T = 20

@@ -17,6 +17,7 @@ VARIANTS: dict[str, dict] = {
 SCHEDULES = ("zero", "constant", "linear")
 STANCE_RULE_CHOICES = ("auto", "lower_foot", "hip_motion")
 STEP_PLANE_LABEL_CHOICES = ("cvae", "geometry", "both")
+MAX_UP_LEAN_DEG = 30.0  # up_lean_deg beyond this is not a posture but a mistake
 SUPPORT_KERNEL_CHOICES = ("geman_mcclure", "welsch")  # robust kernels of losses.support_plane_loss
 
 
@@ -29,6 +30,10 @@ class EstimatorConfig:
     fps: float = 30.0
     # initialisation
     initial_vfov_deg: float = 80.0
+    # 0 -> 2.5 (nineteenth session; chosen on the first window's up cue against the true up on the mocap_dev
+    # bags, bench/estimator/up_cue_fit.py): mocap m1-m14 subject flat 39.0 -> 39.2, obstacle 142.1 -> 124.6 mm;
+    # mocap_dev 49.2 -> 45.5 / 79.8 -> 62.8; procedural dev 40.3 -> 50.5 / 44.6 -> 51.9 (its walker leans back)
+    up_lean_deg: float = 2.5
     stance_rule: str = "auto"
     # optimisation
     # dev d1-d10: 60/20 -> 90/30 lowered subject error 105 -> 93 mm at ~1.1x the time (fifth session); 90/30 ->
@@ -115,6 +120,8 @@ class EstimatorConfig:
             raise ValueError(f"focal_px must be >= 0 (0 = estimate), got {self.focal_px}")
         if not 1.0 <= self.initial_vfov_deg <= 170.0:
             raise ValueError(f"initial_vfov_deg {self.initial_vfov_deg} outside [1, 170]")
+        if not -MAX_UP_LEAN_DEG <= self.up_lean_deg <= MAX_UP_LEAN_DEG:
+            raise ValueError(f"up_lean_deg {self.up_lean_deg} outside [-{MAX_UP_LEAN_DEG:g}, {MAX_UP_LEAN_DEG:g}]")
         if self.step_plane_labels not in STEP_PLANE_LABEL_CHOICES:
             raise ValueError(f"step_plane_labels {self.step_plane_labels!r}: one of {', '.join(STEP_PLANE_LABEL_CHOICES)}")
         if self.support_kernel not in SUPPORT_KERNEL_CHOICES:
@@ -157,6 +164,8 @@ DESCRIPTIONS: dict[str, str] = {
                               "odometry's focal self-calibration before it starts (0 = never waits)",
     "fps": "frame rate of the input, Hz (the cVAE runs at 30 Hz)",
     "initial_vfov_deg": "vertical field of view the focal length starts from, deg",
+    "up_lean_deg": "forward lean (deg) of the mean torso and leg directions in walking people; the first "
+                   "window's world up is that mean turned back by it (0 = take it as vertical)",
     "stance_rule": "how the initial camera path picks the stance foot: lower_foot, hip_motion, or auto (hip_motion "
                    "when the focal length is known or observed_contacts is on, else lower_foot)",
     "iterations": "Adam iterations of the first pass over a window",

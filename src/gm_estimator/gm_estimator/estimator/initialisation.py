@@ -6,8 +6,9 @@ Steps, all per window of T frames:
    where it best reprojects onto the 2D keypoints with the current focal: a linear least-squares
    problem in the 3 unknowns of the pelvis position (the pose's rotation is already camera-relative).
 2. ``up_in_camera``: world "up" in camera axes from the mean torso and leg directions of the local
-   pose (over a gait cycle they average to the vertical; leaning shifts it by a few degrees, which
-   the optimisation corrects through L_rep and the motion prior).
+   pose, leaned back by the forward lean these directions have in real walking (``up_lean_deg``: the
+   ankles sit behind the hips). The window optimisation hardly turns this tilt gauge afterwards: the
+   first window's camera pitch error follows the cue's (nineteenth session, docs/ESTIMATOR_LOG.md).
 3. ``stance_foot_camera_path``: camera centres from the assumption that the stance foot (the lower one,
    or the one moving back against the hips: ``STANCE_RULES``) does not move in the world (a person is a
    legged odometer): C_{t+1} - C_t = R_t f_t - R_{t+1} f_{t+1} for the stance foot's camera-frame
@@ -107,21 +108,40 @@ def _fill(x: np.ndarray, ok: np.ndarray, default: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(idx, idx[ok], x[ok, d]) for d in range(x.shape[1])], 1)
 
 
-def up_in_camera(local3d: np.ndarray, local3d_conf: np.ndarray, detected: np.ndarray) -> np.ndarray:
+def up_in_camera(local3d: np.ndarray, local3d_conf: np.ndarray, detected: np.ndarray,
+                 lean_deg: float = 0.0) -> np.ndarray:
     """World up (3,) unit, in camera axes, from torso (hips -> shoulders) and legs (ankles -> hips).
 
-    Falls back to the camera's -y axis (an upright camera) when no frame has the landmarks."""
-    vecs = []
+    local3d (T, 33, 3) m, camera axes; local3d_conf (T, 33); detected (T,) bool. lean_deg: the mean
+    forward lean of those two directions in the body (degrees, forward positive); the mean direction is
+    turned back by it about the hips' left-right axis (:func:`lean_back`). Falls back to the camera's -y
+    axis (an upright camera) when no frame has the landmarks."""
+    vecs, lefts = [], []
     for t in np.nonzero(detected)[0]:
         c = local3d_conf[t]
         p = local3d[t]
+        if min(c[L_HIP], c[R_HIP]) > 0:
+            lefts.append(_unit(p[L_HIP] - p[R_HIP]))
         if min(c[L_HIP], c[R_HIP], c[L_SHO], c[R_SHO]) > 0:
             vecs.append(_unit(0.5 * (p[L_SHO] + p[R_SHO]) - 0.5 * (p[L_HIP] + p[R_HIP])))
         if min(c[L_HIP], c[R_HIP], c[L_ANK], c[R_ANK]) > 0:
             vecs.append(_unit(0.5 * (p[L_HIP] + p[R_HIP]) - 0.5 * (p[L_ANK] + p[R_ANK])))
     if not vecs:
         return np.array([0.0, -1.0, 0.0])
-    return _unit(np.mean(vecs, 0))
+    up = _unit(np.mean(vecs, 0))
+    return lean_back(up, np.mean(lefts, 0), lean_deg) if lefts else up
+
+
+def lean_back(up: np.ndarray, left: np.ndarray, lean_deg: float) -> np.ndarray:
+    """``up`` (3,) turned back by ``lean_deg`` degrees about the body's left axis ``left`` (3,), i.e. away
+    from the body's forward direction (left x up). A unit vector; unchanged for lean_deg 0 or a left axis
+    parallel to up."""
+    forward = np.cross(left, up)
+    n = float(np.linalg.norm(forward))
+    if lean_deg == 0.0 or n < 1e-9:
+        return up
+    a = np.radians(lean_deg)
+    return _unit(np.cos(a) * up - np.sin(a) * forward / n)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

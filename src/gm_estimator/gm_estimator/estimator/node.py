@@ -49,7 +49,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from ..cvae.rollout import load_pretrained
 from ..diagnostics import Diagnostics
 from ..ros_runtime import declare, run_main
-from .config import DESCRIPTIONS, SCHEDULES, STANCE_RULE_CHOICES, STEP_PLANE_LABEL_CHOICES, VARIANTS, EstimatorConfig
+from .config import (DESCRIPTIONS, MAX_UP_LEAN_DEG, SCHEDULES, STANCE_RULE_CHOICES, STEP_PLANE_LABEL_CHOICES, VARIANTS,
+                     EstimatorConfig)
 from .observations import FrameObservation
 from .pairing import FramePairer
 from .ros_messages import (bias_target_msg, checked_frame, delta_from_msg, global_estimate_msg, markers_msg,
@@ -62,6 +63,7 @@ MODES = ("cvae",) + STATIC_MODES  # static modes: estimator/static_node.py (thes
 PLANNED_MODES = ()
 _RANGES = {  # (low, high) for numeric parameters
     "window_frames": (4, 600), "stride_frames": (1, 599), "fps": (1.0, 240.0), "initial_vfov_deg": (1.0, 170.0),
+    "up_lean_deg": (-MAX_UP_LEAN_DEG, MAX_UP_LEAN_DEG),
     "iterations": (0, 10000), "refine_iterations": (0, 10000), "cold_start_factor": (1.0, 100.0),
     "max_refinements": (0, 100), "lr_decay_fraction": (0.0, 1.0), "lr_final_factor": (1e-3, 1.0),
     "cold_focal_wait_frames": (0, 600),

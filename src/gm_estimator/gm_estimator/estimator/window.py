@@ -260,7 +260,7 @@ class WindowOptimizer:
             elif n_keep:
                 R_wc[:n_keep] = prev.R_wc[prev_offset:prev_offset + n_keep]
             else:
-                up = init.up_in_camera(obs.local3d, obs.local3d_conf, obs.detected)
+                up = init.up_in_camera(obs.local3d, obs.local3d_conf, obs.detected, cfg.up_lean_deg)
                 R_wc[0] = gravity_aligned_rotation(torch.as_tensor(up, dtype=torch.float32))
             start = T if cfg.fixed_camera else max(n_keep, 1)
             for t in range(start, T):
