@@ -38,29 +38,40 @@ OPTICAL_AXIS = np.array([0.0, 0.0, 1.0])
 """The camera's optical axis in its own (OpenCV) frame; T_world_camera rotates it into the world."""
 
 
-def _azimuth_deg(q) -> float:
-    """Azimuth (deg, about world z) of the optical axis of a camera with orientation quaternion q."""
-    axis = quat_to_matrix([q.x, q.y, q.z, q.w]) @ OPTICAL_AXIS
+def _rotation(q) -> np.ndarray:
+    """(3, 3) R_wc of an orientation quaternion message."""
+    return quat_to_matrix([q.x, q.y, q.z, q.w])
+
+
+def _azimuth_deg(R_wc: np.ndarray) -> float:
+    """Azimuth (deg, about world z) of the optical axis of a camera with orientation R_wc (3, 3)."""
+    axis = R_wc @ OPTICAL_AXIS
     return math.degrees(math.atan2(axis[1], axis[0]))
 
 
-def heading_errors(bag: Path, run: Path) -> dict[int, float]:
-    """frame index -> estimated minus true optical-axis azimuth (deg, unwrapped, mean not removed)."""
-    frame_of_stamp, true_az = {}, {}
+def true_camera_rotations(bag: Path) -> dict[int, np.ndarray]:
+    """frame index -> true R_wc (3, 3) of a PFST-style bag: each /gt/camera_pose belongs to the /gt/body
+    frame with the same stamp (poses without one are left out)."""
+    frame_of_stamp, rotation = {}, {}
     with BagReader(bag) as r:
         for topic, _, msg in r.messages([GT_BODY_TOPIC, GT_CAMERA_TOPIC]):
             if topic == GT_BODY_TOPIC:
                 frame_of_stamp[ns_from_stamp(msg.header.stamp)] = int(msg.frame_index)
             else:
-                true_az[ns_from_stamp(msg.header.stamp)] = _azimuth_deg(msg.pose.orientation)
-    truth = {frame_of_stamp[s]: a for s, a in true_az.items() if s in frame_of_stamp}
+                rotation[ns_from_stamp(msg.header.stamp)] = _rotation(msg.pose.orientation)
+    return {frame_of_stamp[s]: R for s, R in rotation.items() if s in frame_of_stamp}
+
+
+def heading_errors(bag: Path, run: Path) -> dict[int, float]:
+    """frame index -> estimated minus true optical-axis azimuth (deg, unwrapped, mean not removed)."""
+    truth = {k: _azimuth_deg(R) for k, R in true_camera_rotations(bag).items()}
     best: dict[int, tuple] = {}
     with BagReader(run) as r:
         for arrival, (_, _, msg) in enumerate(r.messages([ESTIMATE_TOPIC])):
             k = int(msg.frame_index)
             key = estimate_rank(msg, arrival)
             if k not in best or best[k][0] < key:
-                best[k] = (key, _azimuth_deg(msg.camera_pose.orientation))
+                best[k] = (key, _azimuth_deg(_rotation(msg.camera_pose.orientation)))
     frames = sorted(set(truth) & set(best))
     if not frames:
         return {}

@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from gm_detect.bag import BagReader
 from gm_estimator.estimator import initialisation as init
 from gm_estimator.estimator.config import EstimatorConfig
-from gm_estimator.geometry import quat_to_matrix
 from gm_eval.offline import load_detections
-from gm_eval.score import GT_BODY_TOPIC, GT_CAMERA_TOPIC, ns_from_stamp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from error_split import true_camera_rotations  # noqa: E402
 
 WORLD_UP = np.array([0.0, 0.0, 1.0])
 
@@ -41,18 +41,10 @@ def first_window(bag: Path, frames: int):
     obs = [f for f in obs if f.frame_index < frames]
     if not obs:
         raise SystemExit(f"{bag}: no detections in the first {frames} frames")
-    frame_of, pose = {}, {}
-    with BagReader(str(bag)) as r:
-        for topic, _, m in r.messages([GT_BODY_TOPIC, GT_CAMERA_TOPIC]):
-            if topic == GT_BODY_TOPIC:
-                frame_of[ns_from_stamp(m.header.stamp)] = int(m.frame_index)
-            else:
-                pose[ns_from_stamp(m.header.stamp)] = m.pose.orientation
-    rot = {frame_of[s]: q for s, q in pose.items() if s in frame_of}
+    rot = true_camera_rotations(bag)
     if not rot:
         raise SystemExit(f"{bag}: no /gt/camera_pose matched to /gt/body frames")
-    q = rot[min(rot)]
-    up_cam = quat_to_matrix([q.x, q.y, q.z, q.w]).T @ WORLD_UP
+    up_cam = rot[min(rot)].T @ WORLD_UP
     return (np.stack([f.local3d for f in obs]), np.stack([f.local3d_conf for f in obs]),
             np.array([f.person_detected for f in obs]), up_cam)
 
