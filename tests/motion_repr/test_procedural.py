@@ -56,3 +56,23 @@ def test_gait_is_plausible():
     yaw = np.unwrap(np.arctan2(-fwd[:, 0], fwd[:, 1]))
     assert abs((yaw[-1] - yaw[0]) - 0.3 * 6.0) < 0.35
     assert v[-10:].max() < 0.05  # stopped
+
+
+def test_trunk_is_upright_walking_and_standing():
+    """The trunk (mid-hips -> mid-shoulders) stands upright as in real walkers (-0.1 deg forward on the
+    corpus' train clips), not leaning back like the rest pose; on a box step too. The initial up cue of
+    the estimator (thesis 5.4.3 initialisation) reads this direction, so a walker leaning back would bias
+    every synthetic benchmark."""
+    from gm_estimator.body.topology import JOINT_INDEX as J
+    for clip in (P.walk(4.0, speed=1.2, turn_rate=0.2, seed=3, stop=1.0), P.box_step(0.3, seed=1)):
+        j = clip.joints
+        hips = 0.5 * (j[:, J["left_hip"]] + j[:, J["right_hip"]])
+        shoulders = 0.5 * (j[:, J["left_shoulder"]] + j[:, J["right_shoulder"]])
+        left = j[:, J["left_hip"]] - j[:, J["right_hip"]]
+        forward = np.cross(left, [0.0, 0.0, 1.0])
+        forward /= np.linalg.norm(forward, axis=1, keepdims=True)
+        trunk = shoulders - hips
+        trunk /= np.linalg.norm(trunk, axis=1, keepdims=True)
+        lean_deg = np.degrees(np.arcsin(np.sum(trunk * forward, axis=1)))
+        assert np.abs(lean_deg).max() < 1.0
+    assert np.degrees(P.rest_trunk_back_lean(P.default_offsets())) > 5.0  # the rest pose itself leans back

@@ -10,8 +10,9 @@ by construction (thesis 5.4.2 needs contacts on known step planes):
    between footprints, then every footstep gets the terrain height under it;
 3. feet: planted (exactly still) between landing and lift-off; swing along a smooth arc that clears
    the source/target heights, with toe-off plantarflexion and swing dorsiflexion;
-4. pelvis: centre line + lateral sway, vertical bob, yaw/roll oscillation, forward lean; height from
-   the smoothed support height under the feet, clamped so both legs reach;
+4. pelvis: centre line + lateral sway, vertical bob, yaw/roll oscillation, a constant forward tilt that
+   holds the trunk upright; height from the smoothed support height under the feet, clamped so both legs
+   reach;
 5. legs by analytic two-bone IK (knee towards the foot's forward direction), arms swing opposite to
    the legs, thorax counter-rotates; joints by forward kinematics.
 
@@ -48,6 +49,11 @@ LOADING_TIME = 0.12     # s from heel strike to foot flat
 HEEL_RISE_FRACTION = 0.45  # step periods of heel rise before lift-off
 REACH = 0.985           # fraction of the straight-leg length the IK is allowed to use
 BOX_WIDTH = 1.2         # m, box size across the path
+TRUNK_FORWARD_LEAN = 0.0
+"""rad forward lean of the trunk (mid-hips -> mid-shoulders) against the vertical, standing and walking. Real
+walkers hold it upright: -0.1 deg on the walking frames of the motion corpus' train clips (BlazePose landmarks
+of the mean body). The rest pose's trunk leans back (8.6 deg for skeleton.py's mean body), so the pelvis tilts
+the whole trunk forward by that; before, the figure walked with its trunk 5.3 deg back."""
 _J = JOINT_INDEX
 
 FALLBACK_OFFSETS = np.zeros((NUM_JOINTS, 3))
@@ -410,7 +416,8 @@ def generate(script: Sequence[Phase], fps: float = FPS, seed: int = 0, stand: fl
         # left arm angle (forward +): forward while the left leg is back, i.e. opposite the legs
         arm[m] = (1.0 if s == 0 else -1.0) * 0.35 * amp["arm"] * np.cos(np.pi * ph)
     sway, bob, yaw_osc, roll, arm = (x * g for x in (sway, bob, yaw_osc, roll, arm))
-    lean = 0.06 * g
+    # the pelvis tilts the trunk from the rest pose's back lean to TRUNK_FORWARD_LEAN
+    lean = rest_trunk_back_lean(off) + TRUNK_FORWARD_LEAN
 
     # --- pelvis ---
     yaw_p = psi[:n_] + yaw_osc
@@ -461,12 +468,13 @@ def generate(script: Sequence[Phase], fps: float = FPS, seed: int = 0, stand: fl
     # --- upper body ---
     for name in ("spine1", "spine2", "spine3"):
         local[:, _J[name]] = _rz(-0.4 * yaw_osc)                 # thorax counter-rotation
-    local[:, _J["neck"]] = _rz(0.2 * yaw_osc) @ _rx(lean)        # keep the head level and forward
+    # the head and the hanging arms keep their rest pitch: the neck and shoulders undo the pelvis' tilt
+    local[:, _J["neck"]] = _rz(0.2 * yaw_osc) @ _rx(lean)
     arm_down = 1.35
     # Ry(+a) takes +x down, Ry(-a) takes -x down; Rx(+) swings a hanging arm forward (+y);
     # Rz(+) bends a +x forearm forward.
-    local[:, _J["left_shoulder"]] = _rx(arm) @ _ry(arm_x * arm_down)
-    local[:, _J["right_shoulder"]] = _rx(-arm) @ _ry(-arm_x * arm_down)
+    local[:, _J["left_shoulder"]] = _rx(lean + arm) @ _ry(arm_x * arm_down)
+    local[:, _J["right_shoulder"]] = _rx(lean - arm) @ _ry(-arm_x * arm_down)
     local[:, _J["left_elbow"]] = _rz(arm_x * (0.25 + 0.3 * np.maximum(arm, 0)))
     local[:, _J["right_elbow"]] = _rz(-arm_x * (0.25 + 0.3 * np.maximum(-arm, 0)))
 
@@ -475,6 +483,18 @@ def generate(script: Sequence[Phase], fps: float = FPS, seed: int = 0, stand: fl
     return ProceduralClip(fps=float(fps), root_rot=local[:, 0].copy(), root_trans=root, local_rot=local,
                           joints=joints, offsets=off, boxes=boxes, footsteps=footsteps,
                           foot_ground_offset=SOLE_BELOW_FOOT)
+
+
+def rest_trunk_back_lean(offsets: np.ndarray) -> float:
+    """Backward lean (rad, positive = shoulders behind the hips) of the rest pose's trunk, mid-hips ->
+    mid-shoulders, for rest offsets (24, 3) m of a body facing +y, z up."""
+    o = np.asarray(offsets, dtype=float)
+    hips = 0.5 * (o[_J["left_hip"]] + o[_J["right_hip"]])
+    chest = o[_J["spine1"]] + o[_J["spine2"]] + o[_J["spine3"]]
+    shoulders = chest + 0.5 * (o[_J["left_collar"]] + o[_J["left_shoulder"]]
+                               + o[_J["right_collar"]] + o[_J["right_shoulder"]])
+    trunk = shoulders - hips
+    return float(np.arctan2(-trunk[1], trunk[2]))
 
 
 # ------------------------------------------ presets -----------------------------------------
