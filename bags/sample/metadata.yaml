@@ -8,12 +8,12 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 4500000000
     message_count: 546
-    path: s2.mcap
+    path: sample.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
   message_count: 546
   relative_file_paths:
-  - s2.mcap
+  - sample.mcap
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1700000000000000000

@@ -349,8 +349,8 @@ def test_the_camera_height_term_levels_a_sinking_initial_camera_path(model, scen
     level with ``w_camera_level`` and keeps more of its sink without it. The truth is level (1.5 m)."""
     sinks = {}
     for w in (0.0, 100.0):
-        # up_lean_deg 0: the procedural walker's torso leans ~5 deg back (bench/estimator/up_cue_fit.py), so
-        # the walking-lean correction would start this window tilted; the test is about the camera term
+        # up_lean_deg 0: the procedural walker's uncorrected cue is the closest to vertical (mean pitch error
+        # -0.1 deg on the dev bags, bench/estimator/up_cue_fit.py); the test is about the camera term
         opt, state, odo, truth = _window(model, scene, w_camera_level=w, up_lean_deg=0.0)
         with torch.no_grad():
             state.centre[:, 2] -= 0.15 * torch.arange(state.centre.shape[0]) / opt.config.fps  # 0.15 m/s down
