@@ -32,7 +32,8 @@ class EstimatorConfig:
     initial_vfov_deg: float = 80.0
     # 0 -> 2.5 (nineteenth session; chosen on the first window's up cue against the true up on the mocap_dev
     # bags, bench/estimator/up_cue_fit.py): mocap m1-m14 subject flat 39.0 -> 39.2, obstacle 142.1 -> 124.6 mm;
-    # mocap_dev 49.2 -> 45.5 / 79.8 -> 62.8; procedural dev 40.3 -> 50.5 / 44.6 -> 51.9 (its walker leans back)
+    # mocap_dev 49.2 -> 45.5 / 79.8 -> 62.8; procedural dev 40.3 -> 50.5 / 44.6 -> 51.9 (its walker leaned back;
+    # upright since the twentieth session: 43.0 / 43.9)
     up_lean_deg: float = 2.5
     stance_rule: str = "auto"
     # optimisation
