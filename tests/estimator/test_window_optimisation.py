@@ -374,3 +374,31 @@ def test_the_rotation_only_camera_prior_applies_to_windows_without_parallax(mode
     odo = WindowOdometry.from_deltas(obs.frame_indices, deltas)
     r = opt.optimise(opt.initialise(obs, odo), 0, odo)
     assert ("rotation_only_camera" in r.losses) == expected
+
+
+def _seam_jump_m(model, continue_kept_root: bool) -> tuple[float, float]:
+    """(jump at the seam, median jump elsewhere), m: the change of the root's step across the first new frame of
+    a warm window's initial guess (15 frames kept from the previous window), and elsewhere in the new frames."""
+    frames, deltas, _ = walk_scene(45, seed=4)
+    torch.manual_seed(0)
+    cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=30, stride_frames=15,
+                                      continue_kept_root=continue_kept_root)
+    opt = WindowOptimizer(model, cfg)
+    first = WindowObservations.stack(frames[:30])
+    odo1 = WindowOdometry.from_deltas(first.frame_indices, deltas)
+    prev = opt.optimise(opt.initialise(first, odo1), 60, odo1)
+    second = WindowObservations.stack(frames[15:45])
+    state = opt.initialise(second, WindowOdometry.from_deltas(second.frame_indices, deltas), prev, 15)
+    root = state.guess_joints[:, 0].numpy()
+    jump = lambda k: float(np.linalg.norm((root[k + 1] - root[k]) - (root[k] - root[k - 1])))  # noqa: E731
+    return jump(14), float(np.median([jump(k) for k in range(16, 28)]))
+
+
+def test_a_warm_window_guess_continues_the_kept_frames_root(model):
+    """Thesis 5.4.3 sliding windows, warm start: the new frames' initial guess is moved by what the previous
+    window's optimisation corrected on the last kept frame, so the window does not start with a jump at the seam;
+    the mocap estimates jumped 27-104 mm there (log, twentieth session)."""
+    off, _ = _seam_jump_m(model, False)
+    on, elsewhere = _seam_jump_m(model, True)
+    assert on < 0.5 * off, (off, on)
+    assert on < 3.0 * elsewhere, (on, elsewhere)

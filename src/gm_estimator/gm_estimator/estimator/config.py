@@ -36,6 +36,7 @@ class EstimatorConfig:
     # upright since the twentieth session: 43.0 / 43.9)
     up_lean_deg: float = 2.5
     stance_rule: str = "auto"
+    continue_kept_root: bool = True
     # optimisation
     # dev d1-d10: 60/20 -> 90/30 lowered subject error 105 -> 93 mm at ~1.1x the time (fifth session); 90/30 ->
     # 120/40 lowered it 68.9 -> 63.7 mm and MPJPE 39.2 -> 35.9 mm at 1.33x the Adam steps (ninth session); 120/40 ->
@@ -167,6 +168,9 @@ DESCRIPTIONS: dict[str, str] = {
     "initial_vfov_deg": "vertical field of view the focal length starts from, deg",
     "up_lean_deg": "forward lean (deg) of the mean torso and leg directions in walking people; the first "
                    "window's world up is that mean turned back by it (0 = take it as vertical)",
+    "continue_kept_root": "a warm window's initial guess of its new frames is moved by the offset between the guess "
+                          "and the optimised root at the last frame it keeps from the previous window (no jump at "
+                          "the seam)",
     "stance_rule": "how the initial camera path picks the stance foot: lower_foot, hip_motion, or auto (hip_motion "
                    "when the focal length is known or observed_contacts is on, else lower_foot)",
     "iterations": "Adam iterations of the first pass over a window",

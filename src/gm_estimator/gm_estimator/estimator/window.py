@@ -281,14 +281,21 @@ class WindowOptimizer:
         new = slice(n_keep, T)
         if T - n_keep > 0:
             conf_new = obs.keypoint_conf[new] * obs.detected[new, None]
+            seam = n_keep and cfg.continue_kept_root and bool(obs.detected[n_keep - 1])
+            fitted = slice(n_keep - 1, T) if seam else new
             if n_keep:  # warm start from the kept frames' last pose: fewer IK steps (the fixed cost of a window)
-                start_fit = init.warm_start_fit(prev.local_rot[prev_offset + n_keep - 1], lm_w[new])
-                fit = init.fit_skeleton(lm_w[new], conf_new, self.skeleton, iterations=init.IK_WARM_ITERATIONS,
-                                        init=start_fit)
+                start_fit = init.warm_start_fit(prev.local_rot[prev_offset + n_keep - 1], lm_w[fitted])
+                fit = init.fit_skeleton(lm_w[fitted], obs.keypoint_conf[fitted] * obs.detected[fitted, None],
+                                        self.skeleton, iterations=init.IK_WARM_ITERATIONS, init=start_fit)
             else:
                 fit = init.fit_skeleton(lm_w[new], conf_new, self.skeleton)
-            local_rot = fit.local_rot
-            root_trans = fit.root_trans
+            local_rot, root_trans = fit.local_rot, fit.root_trans
+            if seam:
+                # The guess of the last kept frame is off the optimised root by what the optimisation corrected
+                # there; the new frames' guess gets the same correction, so the window does not start with a jump
+                # at the seam, which the optimisation kept (27-104 mm on the mocap bags, log, twentieth session).
+                root_trans = root_trans[1:] + (prev.root_trans[prev_offset + n_keep - 1] - root_trans[0])
+                local_rot = local_rot[1:]
         else:
             local_rot = torch.zeros(0, 24, 3, 3)
             root_trans = torch.zeros(0, 3)
