@@ -280,15 +280,15 @@ class WindowOptimizer:
             lm_w = np.einsum("tij,tnj->tni", R_np, pc) + C.double().numpy()[:, None]
         new = slice(n_keep, T)
         if T - n_keep > 0:
-            conf_new = obs.keypoint_conf[new] * obs.detected[new, None]
-            seam = n_keep and cfg.continue_kept_root and bool(obs.detected[n_keep - 1])
-            fitted = slice(n_keep - 1, T) if seam else new
+            seam = bool(n_keep) and cfg.continue_kept_root and bool(obs.detected[n_keep - 1])
+            fitted = slice(n_keep - 1, T) if seam else new  # the seam's IK also fits the last kept frame
+            conf_fit = obs.keypoint_conf[fitted] * obs.detected[fitted, None]
             if n_keep:  # warm start from the kept frames' last pose: fewer IK steps (the fixed cost of a window)
                 start_fit = init.warm_start_fit(prev.local_rot[prev_offset + n_keep - 1], lm_w[fitted])
-                fit = init.fit_skeleton(lm_w[fitted], obs.keypoint_conf[fitted] * obs.detected[fitted, None],
-                                        self.skeleton, iterations=init.IK_WARM_ITERATIONS, init=start_fit)
+                fit = init.fit_skeleton(lm_w[fitted], conf_fit, self.skeleton, iterations=init.IK_WARM_ITERATIONS,
+                                        init=start_fit)
             else:
-                fit = init.fit_skeleton(lm_w[new], conf_new, self.skeleton)
+                fit = init.fit_skeleton(lm_w[fitted], conf_fit, self.skeleton)
             local_rot, root_trans = fit.local_rot, fit.root_trans
             if seam:
                 # The guess of the last kept frame is off the optimised root by what the optimisation corrected
