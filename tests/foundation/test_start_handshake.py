@@ -93,6 +93,16 @@ def test_graph_stops_when_a_node_fails(tmp_path, monkeypatch):
     assert runner.procs["sleeper"].returncode == -signal.SIGINT, "the sleeper was not stopped by the graph"
 
 
+def test_graph_removes_its_parameters_folder_when_it_ends(tmp_path, monkeypatch):
+    """The temporary folder holding the nodes' parameters file is gone once the graph has stopped (275 of
+    them had piled up in /tmp before)."""
+    (tmp_path / "quick.py").write_text("import time\ntime.sleep(0.5)\n")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")])))
+    runner = GraphRunner(GraphSpec([NodeSpec("quick", "quick")], exit_when=["quick"]), quiet=True, grace_s=5.0)
+    assert runner.run() == 0
+    assert runner._tmp and not os.path.exists(runner._tmp), "the parameters folder was left behind"
+
+
 def test_graph_nodes_stop_cleanly_when_the_graph_process_is_killed(tmp_path):
     """gm-graph's nodes do not outlive it as orphans: killed by a timeout (SIGKILL), its recorder still
     closes its bag, which a second library then reads."""

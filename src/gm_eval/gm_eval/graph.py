@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -120,6 +121,7 @@ class GraphRunner:
         self.settled = settled
         self.settle_timeout_s = settle_timeout_s
         self._stopping = False
+        self._tmp: str | None = None
 
     def start(self) -> None:
         self._tmp = tempfile.mkdtemp(prefix="gm_graph_")
@@ -200,6 +202,8 @@ class GraphRunner:
             pass
         finally:
             self.stop()
+            if self._tmp:  # the parameters file is read at node start-up; the nodes have stopped now
+                shutil.rmtree(self._tmp, ignore_errors=True)
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
         codes = {n: p.returncode for n, p in self.procs.items()}
@@ -246,6 +250,7 @@ def run_in_process(spec: GraphSpec) -> int:
                 close()
             nodes[name].destroy_node()
         rclpy.try_shutdown()
+        shutil.rmtree(tmp, ignore_errors=True)
     return 0
 
 
