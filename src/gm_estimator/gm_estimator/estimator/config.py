@@ -82,6 +82,10 @@ class EstimatorConfig:
     support_lag_frames: int = 15
     support_robust_m: float = 0.03
     support_kernel: str = "geman_mcclure"
+    # ground memory (twenty-first session): planted feet held to the ground levels of the emitted frames
+    w_ground_memory: float = 0.0
+    ground_memory_s: float = 10.0
+    ground_memory_robust_m: float = 0.03
     guess_iterations: int = 30
     robust_scale: float = 0.05
     kinematic_contacts: bool = True
@@ -128,6 +132,10 @@ class EstimatorConfig:
             raise ValueError(f"step_plane_labels {self.step_plane_labels!r}: one of {', '.join(STEP_PLANE_LABEL_CHOICES)}")
         if self.support_kernel not in SUPPORT_KERNEL_CHOICES:
             raise ValueError(f"support_kernel {self.support_kernel!r}: one of {', '.join(SUPPORT_KERNEL_CHOICES)}")
+        if not self.ground_memory_s > 0:
+            raise ValueError(f"ground_memory_s must be > 0, got {self.ground_memory_s}")
+        if not self.ground_memory_robust_m > 0:
+            raise ValueError(f"ground_memory_robust_m must be > 0, got {self.ground_memory_robust_m}")
         if not 0.0 <= self.rotation_only_min_fraction <= 1.0:
             raise ValueError(f"rotation_only_min_fraction must be in [0, 1], got {self.rotation_only_min_fraction}")
         if not 0.0 <= self.lr_decay_fraction <= 1.0:
@@ -213,6 +221,12 @@ DESCRIPTIONS: dict[str, str] = {
                         "amount)",
     "support_kernel": "robust kernel of the support term: geman_mcclure or welsch (whose pull on a step well "
                       "above support_robust_m vanishes)",
+    "w_ground_memory": "weight of the planted feet against the ground levels remembered from the frames already "
+                       "emitted (estimator/ground_memory.py; robust, so a step onto a box is left alone); 0 = off",
+    "ground_memory_s": "time constant over which remembered ground levels fade, s (a long walk on a gentle real "
+                       "slope follows it)",
+    "ground_memory_robust_m": "Welsch scale of a planted foot's height off the nearest remembered level, m (levels "
+                              "closer than twice this are one)",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
     "kinematic_contacts": "contacts for the skating term and L_S also from the estimate's slow feet, not only the cVAE head",
     "observed_contacts": "the skating term also holds still the stance foot the detections show (the foot moving "

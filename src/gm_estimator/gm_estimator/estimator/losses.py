@@ -158,6 +158,23 @@ def support_plane_loss(joints: torch.Tensor, lag_frames: int, robust_m: float,
     raise ValueError(f"support kernel {kernel!r}: one of {', '.join(SUPPORT_KERNEL_CHOICES)}")
 
 
+def ground_memory_loss(joints: torch.Tensor, contact: torch.Tensor, levels: torch.Tensor,
+                       robust_m: float) -> torch.Tensor:
+    """Planted feet stand on a ground already walked on (``ground_memory.GroundMemory``): each foot sample's
+    height against the nearest remembered level, Welsch 1 - exp(-r^2 / (2 s^2)) with s = ``robust_m``,
+    weighted by its contact. A foot a few cm off a level is pulled onto it (a window that climbs), while a
+    foot on a box 0.1-0.3 m above every level is left alone (the pull has faded by 3 s). Dimensionless mean
+    over frames x feet; 0 without levels.
+
+    joints (T, 24, 3) m world z up; contact (T, 2) weights of FOOT_JOINTS (constants); levels (L,) m."""
+    if levels.numel() == 0:
+        return joints.new_zeros(())
+    z = joints[:, list(FOOT_JOINTS), 2]                      # (T, 2)
+    r2 = (z[..., None] - levels.to(z)).square().min(-1).values  # nearest level
+    rho = 1.0 - torch.exp(-0.5 * r2 / robust_m ** 2)
+    return (contact.detach() * rho).mean()
+
+
 def camera_level_loss(centre: torch.Tensor, lag_frames: int, fps: float) -> torch.Tensor:
     """A handheld or robot camera is carried at a roughly constant height: mean squared vertical speed of
     the camera over ``lag_frames`` (about one step, so the carrier's bob cancels), (m/s)^2. centre (T, 3) m,

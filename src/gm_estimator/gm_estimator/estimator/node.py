@@ -68,6 +68,7 @@ _RANGES = {  # (low, high) for numeric parameters
     "max_refinements": (0, 100), "lr_decay_fraction": (0.0, 1.0), "lr_final_factor": (1e-3, 1.0),
     "cold_focal_wait_frames": (0, 600),
     "odometry_timeout_s": (0.0, 600.0),
+    "ground_memory_s": (0.1, 3600.0), "ground_memory_robust_m": (0.001, 1.0),
 }
 QUEUE_DEPTH = 200
 STATUS_PERIOD_S = 5.0

@@ -23,8 +23,11 @@ import numpy as np
 import torch
 
 from ..body.rotations import project_to_rotation
+from ..body.topology import FOOT_JOINTS
 from ..cvae.model import MotionCVAE
+from . import losses as L
 from .config import EstimatorConfig
+from .ground_memory import GroundMemory
 from .observations import FrameObservation, OdometryDelta, WindowObservations
 from .refinement import BiasSchedule, path_agreement
 from .window import WindowOdometry, WindowOptimizer, WindowResult
@@ -155,6 +158,7 @@ class SlidingWindowEstimator:
         self.restart = True
         self.reports: list[WindowReport] = []
         self.focal_prior_weak = False  # the focal prior rests on too few pairs (set_focal_prior)
+        self.ground_memory = GroundMemory(config.ground_memory_robust_m, config.ground_memory_s * config.fps)
 
     def set_focal_prior(self, focal_px: float, rel_std: float, pairs_used: int = FOCAL_PRIOR_MIN_PAIRS) -> None:
         """Odometry's focal self-calibration from ``pairs_used`` frame pairs: the next windows start from it
@@ -174,6 +178,7 @@ class SlidingWindowEstimator:
         """Adopt a changed configuration (e.g. a focal length that became known) for the next windows."""
         self.config = config
         self.optimizer.config = config
+        self.ground_memory.configure(config.ground_memory_robust_m, config.ground_memory_s * config.fps)
 
     # ------------------------------------------------------------------ input
     def add_frame(self, frame: FrameObservation) -> None:
@@ -256,7 +261,10 @@ class SlidingWindowEstimator:
             return
         odo = self._odometry(obs)
         prev, offset = (self.prev, start - self.prev_start) if self.prev is not None else (None, 0)
-        state = self.optimizer.initialise(obs, odo, prev, offset)
+        if prev is None:  # a cold window starts a new world: the ground remembered in the old one does not apply
+            self.ground_memory.clear()
+        levels = self.ground_memory.heights() if cfg.w_ground_memory > 0 else None
+        state = self.optimizer.initialise(obs, odo, prev, offset, ground_levels=levels)
         # A cold window starts from the IK fit and a default camera, not from a converged neighbour.
         first_pass = round(cfg.cold_start_factor * cfg.iterations) if prev is None else cfg.iterations
         result = self.optimizer.optimise(state, first_pass, odo, 0.0)
@@ -294,11 +302,21 @@ class SlidingWindowEstimator:
         self.reports.append(rep)
         self.on_window(rep)
         end_final = start + (length if last else cfg.stride_frames)
+        self._remember_ground(result, self.pending_from - start, end_final - start)
         self._emit_range(self.pending_from, end_final, (result, start, iteration, converged), start)
         self.prev, self.prev_start = result, start
         self.prev_meta = (iteration, converged)
         self.restart = False
         self._trim(end_final)
+
+    def _remember_ground(self, result: WindowResult, first: int, end: int) -> None:
+        """The planted feet of the result's frames [first, end) (those emitted as final) into the ground memory."""
+        first = max(first, 0)
+        if end <= first:
+            return
+        contact = L.contact_weights(result.joints, result.contact_prob, self.config.fps, self.config.kinematic_contacts)
+        feet_z = result.joints[:, list(FOOT_JOINTS), 2]
+        self.ground_memory.remember(feet_z[first:end].numpy(), contact[first:end].numpy())
 
     def _trim(self, keep_from_emitted: int) -> None:
         """Drop frames (and their deltas) that no later window needs."""

@@ -178,6 +178,7 @@ class WindowState:
     prev_joints: Optional[torch.Tensor] = None   # (n, 24, 3) previous window's overlap frames
     prev_centre: Optional[torch.Tensor] = None   # (n, 3)
     guess_joints: Optional[torch.Tensor] = None  # (T, 24, 3) the initial guess the first iterations fit
+    ground_levels: Optional[torch.Tensor] = None  # (L,) m world z, remembered ground levels (ground_memory.py)
     iterations: int = 0
     seconds: float = 0.0
 
@@ -232,11 +233,13 @@ class WindowOptimizer:
 
     # ------------------------------------------------------------------ initialisation
     def initialise(self, obs: WindowObservations, odometry: Optional[WindowOdometry] = None,
-                   prev: Optional[WindowResult] = None, prev_offset: int = 0) -> WindowState:
+                   prev: Optional[WindowResult] = None, prev_offset: int = 0,
+                   ground_levels: Optional[np.ndarray] = None) -> WindowState:
         """Initial guess (initialisation.py) and its encoding into latents.
 
         ``prev``/``prev_offset``: warm start from the previous window, whose frame ``prev_offset`` is
-        this window's frame 0; its frames from there on are kept as they were estimated."""
+        this window's frame 0; its frames from there on are kept as they were estimated.
+        ``ground_levels`` (L,) m world z: the ground remembered from the emitted frames (w_ground_memory)."""
         cfg = self.config
         T = obs.num_frames
         H = obs.image_size[1]
@@ -322,6 +325,8 @@ class WindowOptimizer:
             sc[torch.arange(1, T), torch.as_tensor(st_idx)] = 1.0  # the pair (t-1, t) is scored at frame t
             state.stance_contact = sc
         state.guess_joints = joints[0].clone()
+        if ground_levels is not None and len(ground_levels):
+            state.ground_levels = torch.as_tensor(np.asarray(ground_levels), dtype=torch.float32)
         if n_keep:
             state.prev_joints = prev.joints[prev_offset:prev_offset + n_keep].clone()
             state.prev_centre = prev.centre[prev_offset:prev_offset + n_keep].clone()
@@ -385,9 +390,11 @@ class WindowOptimizer:
         if cfg.w_support > 0:
             terms["support"] = L.support_plane_loss(j, cfg.support_lag_frames, cfg.support_robust_m,
                                                      cfg.support_kernel)
+        if cfg.w_ground_memory > 0 and s.ground_levels is not None:
+            terms["ground_memory"] = L.ground_memory_loss(j, contact, s.ground_levels, cfg.ground_memory_robust_m)
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
              "camera_smooth": cfg.w_camera_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane,
-             "support": cfg.w_support}
+             "support": cfg.w_support, "ground_memory": cfg.w_ground_memory}
         if cfg.w_camera_level > 0 and not cfg.fixed_camera:
             terms["camera_level"] = L.camera_level_loss(s.centre, cfg.support_lag_frames, cfg.fps)
             w["camera_level"] = cfg.w_camera_level
