@@ -82,23 +82,31 @@ def _feet(z_left: float, z_right: float, n: int = 10) -> torch.Tensor:
     return j
 
 
-def test_the_memory_term_pulls_a_foot_a_few_cm_off_a_level_and_leaves_a_box_step_alone():
+def test_feet_are_assigned_to_the_nearest_level_or_to_new_ground():
+    target, on = L.assign_ground_levels(_feet(0.02, 0.21), torch.tensor([0.0, 0.2]), gate_m=0.06)
+    assert torch.allclose(target[0], torch.tensor([0.0, 0.2]))
+    assert bool(on.all())
+    target, on = L.assign_ground_levels(_feet(0.02, -0.15), torch.tensor([0.0]), gate_m=0.06)
+    assert on[0].tolist() == [True, False]  # a step down 15 cm is new ground
+
+
+def test_the_memory_term_pulls_a_foot_a_few_cm_off_its_level_and_leaves_new_ground_alone():
     levels = torch.tensor([0.0])
+    contact = torch.tensor([[1.0, 1.0]]).repeat(10, 1)
+    j = _feet(0.03, -0.15).requires_grad_(True)
+    target, on = L.assign_ground_levels(j, levels, gate_m=2 * SCALE)
+    L.ground_memory_loss(j, contact, target, on, SCALE).backward()
+    assert float(j.grad[:, FOOT_JOINTS[0], 2].min()) > 0  # pulled down onto the level
+    assert float(j.grad[:, FOOT_JOINTS[1], 2].abs().sum()) == 0.0  # the foot on new ground is free
+
+
+def test_a_swinging_foot_is_not_pulled():
+    j = _feet(0.03, 0.03).requires_grad_(True)
     contact = torch.tensor([[1.0, 0.0]]).repeat(10, 1)
-    grads = {}
-    for off in (0.03, 0.2):
-        j = _feet(off, 0.3).requires_grad_(True)
-        L.ground_memory_loss(j, contact, levels, SCALE).backward()
-        grads[off] = float(j.grad[:, FOOT_JOINTS[0], 2].abs().sum())
-        assert float(j.grad[:, FOOT_JOINTS[1], 2].abs().sum()) == 0.0  # the swinging foot is free
-    assert grads[0.2] < 1e-3 * grads[0.03]
-
-
-def test_the_memory_term_takes_the_nearest_level_and_is_zero_without_levels():
-    contact = torch.ones(10, 2)
-    on_box = float(L.ground_memory_loss(_feet(0.2, 0.2), contact, torch.tensor([0.0, 0.2]), SCALE))
-    assert on_box == pytest.approx(0.0, abs=1e-6)
-    assert float(L.ground_memory_loss(_feet(0.05, 0.05), contact, torch.zeros(0), SCALE)) == 0.0
+    target, on = L.assign_ground_levels(j, torch.tensor([0.0]), gate_m=2 * SCALE)
+    L.ground_memory_loss(j, contact, target, on, SCALE).backward()
+    assert float(j.grad[:, FOOT_JOINTS[1], 2].abs().sum()) == 0.0
+    assert float(j.grad[:, FOOT_JOINTS[0], 2].abs().sum()) > 0.0
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +120,7 @@ def _planted_offset_m(model, w_ground_memory: float) -> float:
     frames, deltas, _ = walk_scene(30)
     torch.manual_seed(0)
     cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=30, stride_frames=15,
-                                      w_ground_memory=w_ground_memory)
+                                      w_ground_memory=w_ground_memory, ground_memory_start_iteration=0)
     opt = WindowOptimizer(model, cfg)
     obs = WindowObservations.stack(frames)
     odo = WindowOdometry.from_deltas(obs.frame_indices, deltas)
@@ -158,3 +166,22 @@ def test_sliding_windows_remember_the_emitted_ground_and_forget_it_on_a_cold_sta
     est.prev = None  # as after a window without a person: the next one is cold
     est._run_window(est._window_start(), cfg.window_frames)
     assert seen[-1] == (True, 0)
+
+
+def test_the_feet_are_assigned_to_levels_once_at_the_start_iteration(model):
+    """The first iterations continue the kept frames' ground into the new ones; only from
+    ground_memory_start_iteration, when the window's steps have formed, is each foot given its level."""
+    frames, deltas, _ = walk_scene(30)
+    cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=30, stride_frames=15, w_ground_memory=1.0,
+                                      ground_memory_start_iteration=3)
+    opt = WindowOptimizer(model, cfg)
+    obs = WindowObservations.stack(frames)
+    odo = WindowOdometry.from_deltas(obs.frame_indices, deltas)
+    state = opt.initialise(obs, odo, ground_levels=np.array([0.0]))
+    r = opt.optimise(state, 2, odo)
+    assert state.ground_target is None and "ground_memory" not in r.losses
+    r = opt.optimise(state, 2, odo)
+    target, _ = state.ground_target
+    assert "ground_memory" in r.losses
+    opt.optimise(state, 2, odo)
+    assert state.ground_target[0] is target  # not re-assigned later

@@ -86,6 +86,9 @@ class EstimatorConfig:
     w_ground_memory: float = 0.0
     ground_memory_s: float = 10.0
     ground_memory_robust_m: float = 0.03
+    # The first iterations start from the guess, whose new frames continue the kept ones' ground: a step down
+    # (mocap_dev md12, 20 cm) was still a few cm at iteration 30 and held there by the memory, formed by 60
+    ground_memory_start_iteration: int = 60
     guess_iterations: int = 30
     robust_scale: float = 0.05
     kinematic_contacts: bool = True
@@ -134,6 +137,8 @@ class EstimatorConfig:
             raise ValueError(f"support_kernel {self.support_kernel!r}: one of {', '.join(SUPPORT_KERNEL_CHOICES)}")
         if not self.ground_memory_s > 0:
             raise ValueError(f"ground_memory_s must be > 0, got {self.ground_memory_s}")
+        if self.ground_memory_start_iteration < 0:
+            raise ValueError(f"ground_memory_start_iteration must be >= 0, got {self.ground_memory_start_iteration}")
         if not self.ground_memory_robust_m > 0:
             raise ValueError(f"ground_memory_robust_m must be > 0, got {self.ground_memory_robust_m}")
         if not 0.0 <= self.rotation_only_min_fraction <= 1.0:
@@ -227,6 +232,9 @@ DESCRIPTIONS: dict[str, str] = {
                        "slope follows it)",
     "ground_memory_robust_m": "Welsch scale of a planted foot's height off the nearest remembered level, m (levels "
                               "closer than twice this are one)",
+    "ground_memory_start_iteration": "Adam iteration of a window from which the ground-memory term applies; "
+                                     "which level each foot stands on, or none (new ground), is decided then "
+                                     "from the estimate, once its steps have formed",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
     "kinematic_contacts": "contacts for the skating term and L_S also from the estimate's slow feet, not only the cVAE head",
     "observed_contacts": "the skating term also holds still the stance foot the detections show (the foot moving "

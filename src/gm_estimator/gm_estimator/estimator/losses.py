@@ -158,21 +158,28 @@ def support_plane_loss(joints: torch.Tensor, lag_frames: int, robust_m: float,
     raise ValueError(f"support kernel {kernel!r}: one of {', '.join(SUPPORT_KERNEL_CHOICES)}")
 
 
-def ground_memory_loss(joints: torch.Tensor, contact: torch.Tensor, levels: torch.Tensor,
-                       robust_m: float) -> torch.Tensor:
-    """Planted feet stand on a ground already walked on (``ground_memory.GroundMemory``): each foot sample's
-    height against the nearest remembered level, Welsch 1 - exp(-r^2 / (2 s^2)) with s = ``robust_m``,
-    weighted by its contact. A foot a few cm off a level is pulled onto it (a window that climbs), while a
-    foot on a box 0.1-0.3 m above every level is left alone (the pull has faded by 3 s). Dimensionless mean
-    over frames x feet; 0 without levels.
+def assign_ground_levels(joints: torch.Tensor, levels: torch.Tensor, gate_m: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Which remembered level each foot stands on, decided once per window (``ground_memory_loss``): the
+    nearest level (T, 2) m, and whether the foot is within ``gate_m`` of it (T, 2) bool. A foot farther from
+    every level is on new ground (a box, a step down) and stays free. joints (T, 24, 3) m world z up."""
+    z = joints.detach()[:, list(FOOT_JOINTS), 2]
+    d = (z[..., None] - levels.to(z)).abs()  # (T, 2, L)
+    nearest = d.argmin(-1)
+    return levels.to(z)[nearest], d.gather(-1, nearest[..., None])[..., 0] <= gate_m
 
-    joints (T, 24, 3) m world z up; contact (T, 2) weights of FOOT_JOINTS (constants); levels (L,) m."""
-    if levels.numel() == 0:
-        return joints.new_zeros(())
-    z = joints[:, list(FOOT_JOINTS), 2]                      # (T, 2)
-    r2 = (z[..., None] - levels.to(z)).square().min(-1).values  # nearest level
-    rho = 1.0 - torch.exp(-0.5 * r2 / robust_m ** 2)
-    return (contact.detach() * rho).mean()
+
+def ground_memory_loss(joints: torch.Tensor, contact: torch.Tensor, target: torch.Tensor, on_level: torch.Tensor,
+                       robust_m: float) -> torch.Tensor:
+    """Planted feet stand on a ground already walked on (``ground_memory.GroundMemory``): each planted foot's
+    height against its level (``assign_ground_levels``), Welsch 1 - exp(-r^2 / (2 s^2)) with s = ``robust_m``,
+    weighted by its contact. A window that climbs a few cm is pulled back onto the level, while feet the
+    assignment found on new ground are free. Dimensionless mean over frames x feet.
+
+    joints (T, 24, 3) m world z up; contact (T, 2) weights of FOOT_JOINTS (constants); target (T, 2) m;
+    on_level (T, 2) bool."""
+    z = joints[:, list(FOOT_JOINTS), 2]
+    rho = 1.0 - torch.exp(-0.5 * (z - target).square() / robust_m ** 2)
+    return (contact.detach() * on_level.to(z) * rho).mean()
 
 
 def camera_level_loss(centre: torch.Tensor, lag_frames: int, fps: float) -> torch.Tensor:

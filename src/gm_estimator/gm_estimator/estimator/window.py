@@ -27,6 +27,7 @@ from . import initialisation as init
 from . import losses as L
 from .camera import chain_rotations, gravity_aligned_rotation, relative_motion
 from .config import EstimatorConfig
+from .ground_memory import MERGE_FACTOR
 from .observations import OdometryDelta, WindowObservations
 
 LOG_UNIT_FOCAL_RANGE = (math.log(0.15), math.log(5.0))
@@ -179,6 +180,7 @@ class WindowState:
     prev_centre: Optional[torch.Tensor] = None   # (n, 3)
     guess_joints: Optional[torch.Tensor] = None  # (T, 24, 3) the initial guess the first iterations fit
     ground_levels: Optional[torch.Tensor] = None  # (L,) m world z, remembered ground levels (ground_memory.py)
+    ground_target: Optional[tuple] = None  # (target (T, 2) m, on_level (T, 2) bool): losses.assign_ground_levels
     iterations: int = 0
     seconds: float = 0.0
 
@@ -390,8 +392,11 @@ class WindowOptimizer:
         if cfg.w_support > 0:
             terms["support"] = L.support_plane_loss(j, cfg.support_lag_frames, cfg.support_robust_m,
                                                      cfg.support_kernel)
-        if cfg.w_ground_memory > 0 and s.ground_levels is not None:
-            terms["ground_memory"] = L.ground_memory_loss(j, contact, s.ground_levels, cfg.ground_memory_robust_m)
+        if (cfg.w_ground_memory > 0 and s.ground_levels is not None
+                and s.iterations >= cfg.ground_memory_start_iteration):
+            if s.ground_target is None:  # decided once, when the window's steps have formed (see the config)
+                s.ground_target = L.assign_ground_levels(j, s.ground_levels, MERGE_FACTOR * cfg.ground_memory_robust_m)
+            terms["ground_memory"] = L.ground_memory_loss(j, contact, *s.ground_target, cfg.ground_memory_robust_m)
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
              "camera_smooth": cfg.w_camera_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane,
              "support": cfg.w_support, "ground_memory": cfg.w_ground_memory}
