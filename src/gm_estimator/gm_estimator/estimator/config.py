@@ -82,13 +82,17 @@ class EstimatorConfig:
     support_lag_frames: int = 15
     support_robust_m: float = 0.03
     support_kernel: str = "geman_mcclure"
-    # ground memory (twenty-first session): planted feet held to the ground levels of the emitted frames
+    # ground memory (twenty-first session; off: it flattens boxes whose step forms late in the optimisation).
+    # mocap_dev md1-md14 flat / obstacle subject mm, off 42.4 / 71.3; w 1 from iteration 60: 38.2 / 80.6 (the flat
+    # walks stop climbing); from 240 (the refinement passes only): 42.5 / 74.0; dev d1-d10 single-step d5 34.1 ->
+    # 74.0 (from 60) and 67.8 mm (from 120): the box frames were held on the floor (docs/ESTIMATOR_LOG.md)
     w_ground_memory: float = 0.0
     ground_memory_s: float = 10.0
     ground_memory_robust_m: float = 0.03
     # The first iterations start from the guess, whose new frames continue the kept ones' ground: a step down
-    # (mocap_dev md12, 20 cm) was still a few cm at iteration 30 and held there by the memory, formed by 60
-    ground_memory_start_iteration: int = 60
+    # (mocap_dev md12, 20 cm) was a few cm at iteration 30 and held there by the memory; formed by 60. From 240 the
+    # term's sudden start in a refinement pass threw md10's feet 10 cm below the level (42.5 flat mean above)
+    ground_memory_start_iteration: int = 120
     guess_iterations: int = 30
     robust_scale: float = 0.05
     kinematic_contacts: bool = True
