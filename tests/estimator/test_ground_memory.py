@@ -100,6 +100,23 @@ def test_the_memory_term_pulls_a_foot_a_few_cm_off_its_level_and_leaves_new_grou
     assert float(j.grad[:, FOOT_JOINTS[1], 2].abs().sum()) == 0.0  # the foot on new ground is free
 
 
+def test_the_quadratic_kernel_pulls_back_a_foot_that_overshot_its_level():
+    """A foot assigned to a level but thrown 15 cm past it: the Welsch pull has faded, the quadratic one has not;
+    near the level both pull alike."""
+    contact = torch.ones(10, 2)
+    pulls = {}
+    for kernel in ("welsch", "quadratic"):
+        for off in (0.005, -0.15):
+            j = _feet(off, off).requires_grad_(True)
+            target, on = torch.zeros(10, 2), torch.ones(10, 2, dtype=torch.bool)
+            L.ground_memory_loss(j, contact, target, on, SCALE, kernel).backward()
+            pulls[kernel, off] = float(j.grad[:, FOOT_JOINTS[0], 2].sum())
+    assert pulls["welsch", 0.005] == pytest.approx(pulls["quadratic", 0.005], rel=0.02)
+    assert pulls["quadratic", -0.15] < 0 and abs(pulls["welsch", -0.15]) < 0.01 * abs(pulls["quadratic", -0.15])
+    with pytest.raises(ValueError):
+        L.ground_memory_loss(_feet(0.0, 0.0), contact, target, on, SCALE, "cauchy")
+
+
 def test_a_swinging_foot_is_not_pulled():
     j = _feet(0.03, 0.03).requires_grad_(True)
     contact = torch.tensor([[1.0, 0.0]]).repeat(10, 1)

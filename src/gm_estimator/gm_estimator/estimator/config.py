@@ -19,6 +19,7 @@ STANCE_RULE_CHOICES = ("auto", "lower_foot", "hip_motion")
 STEP_PLANE_LABEL_CHOICES = ("cvae", "geometry", "both")
 MAX_UP_LEAN_DEG = 30.0  # up_lean_deg beyond this is not a posture but a mistake
 SUPPORT_KERNEL_CHOICES = ("geman_mcclure", "welsch")  # robust kernels of losses.support_plane_loss
+GROUND_MEMORY_KERNEL_CHOICES = ("welsch", "quadratic")  # kernels of losses.ground_memory_loss
 
 
 @dataclass
@@ -93,6 +94,9 @@ class EstimatorConfig:
     # (mocap_dev md12, 20 cm) was a few cm at iteration 30 and held there by the memory; formed by 60. From 240 the
     # term's sudden start in a refinement pass threw md10's feet 10 cm below the level (42.5 flat mean above)
     ground_memory_start_iteration: int = 120
+    # quadratic from iteration 240 (subsets): md5 58.1, md6 44.3, md10 40.5, d2 43.0, d5 27.7 mm (off: 44.4, 80.3,
+    # 37.2, 58.2, 34.1): the gate leaves new ground free, and the quadratic pulls an overshooting foot back
+    ground_memory_kernel: str = "welsch"
     guess_iterations: int = 30
     robust_scale: float = 0.05
     kinematic_contacts: bool = True
@@ -145,6 +149,9 @@ class EstimatorConfig:
             raise ValueError(f"ground_memory_start_iteration must be >= 0, got {self.ground_memory_start_iteration}")
         if not self.ground_memory_robust_m > 0:
             raise ValueError(f"ground_memory_robust_m must be > 0, got {self.ground_memory_robust_m}")
+        if self.ground_memory_kernel not in GROUND_MEMORY_KERNEL_CHOICES:
+            raise ValueError(f"ground_memory_kernel {self.ground_memory_kernel!r}: one of "
+                             f"{', '.join(GROUND_MEMORY_KERNEL_CHOICES)}")
         if not 0.0 <= self.rotation_only_min_fraction <= 1.0:
             raise ValueError(f"rotation_only_min_fraction must be in [0, 1], got {self.rotation_only_min_fraction}")
         if not 0.0 <= self.lr_decay_fraction <= 1.0:
@@ -239,6 +246,9 @@ DESCRIPTIONS: dict[str, str] = {
     "ground_memory_start_iteration": "Adam iteration of a window from which the ground-memory term applies; "
                                      "which level each foot stands on, or none (new ground), is decided then "
                                      "from the estimate, once its steps have formed",
+    "ground_memory_kernel": "kernel of a planted foot's height off its level: welsch (its pull fades beyond about "
+                            "3 x ground_memory_robust_m) or quadratic (the same curvature at the level, and it "
+                            "pulls back a foot that overshoots; feet on new ground are free either way)",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
     "kinematic_contacts": "contacts for the skating term and L_S also from the estimate's slow feet, not only the cVAE head",
     "observed_contacts": "the skating term also holds still the stance foot the detections show (the foot moving "

@@ -13,7 +13,7 @@ import torch
 from ..body.contacts import C_FC, same_plane_streaks, step_plane_labels, step_plane_loss
 from ..body.topology import BLAZEPOSE_INDEX, FOOT_JOINTS, JOINT_INDEX
 from .camera import MIN_DEPTH_M, project, relative_motion, to_camera
-from .config import SUPPORT_KERNEL_CHOICES
+from .config import GROUND_MEMORY_KERNEL_CHOICES, SUPPORT_KERNEL_CHOICES
 
 L_HIP, R_HIP = BLAZEPOSE_INDEX["left_hip"], BLAZEPOSE_INDEX["right_hip"]
 NECK = JOINT_INDEX["neck"]
@@ -169,16 +169,25 @@ def assign_ground_levels(joints: torch.Tensor, levels: torch.Tensor, gate_m: flo
 
 
 def ground_memory_loss(joints: torch.Tensor, contact: torch.Tensor, target: torch.Tensor, on_level: torch.Tensor,
-                       robust_m: float) -> torch.Tensor:
+                       robust_m: float, kernel: str = "welsch") -> torch.Tensor:
     """Planted feet stand on a ground already walked on (``ground_memory.GroundMemory``): each planted foot's
     height against its level (``assign_ground_levels``), Welsch 1 - exp(-r^2 / (2 s^2)) with s = ``robust_m``,
     weighted by its contact. A window that climbs a few cm is pulled back onto the level, while feet the
     assignment found on new ground are free. Dimensionless mean over frames x feet.
 
+    kernel: "welsch", or "quadratic" r^2 / (2 s^2) (the same curvature at the level; it keeps pulling a foot that
+    has overshot its level by more than 3 s, where the Welsch pull has faded).
+
     joints (T, 24, 3) m world z up; contact (T, 2) weights of FOOT_JOINTS (constants); target (T, 2) m;
     on_level (T, 2) bool."""
     z = joints[:, list(FOOT_JOINTS), 2]
-    rho = 1.0 - torch.exp(-0.5 * (z - target).square() / robust_m ** 2)
+    u = 0.5 * (z - target).square() / robust_m ** 2
+    if kernel == "welsch":
+        rho = 1.0 - torch.exp(-u)
+    elif kernel == "quadratic":
+        rho = u
+    else:
+        raise ValueError(f"ground memory kernel {kernel!r}: one of {', '.join(GROUND_MEMORY_KERNEL_CHOICES)}")
     return (contact.detach() * on_level.to(z) * rho).mean()
 
 
