@@ -95,7 +95,8 @@ class EstimatorConfig:
     # term's sudden start in a refinement pass threw md10's feet 10 cm below the level (42.5 flat mean above)
     ground_memory_start_iteration: int = 120
     # quadratic from iteration 240 (subsets): md5 58.1, md6 44.3, md10 40.5, d2 43.0, d5 27.7 mm (off: 44.4, 80.3,
-    # 37.2, 58.2, 34.1): the gate leaves new ground free, and the quadratic pulls an overshooting foot back
+    # 37.2, 58.2, 34.1): the gate leaves new ground free, and the quadratic pulls an overshooting foot back; on all
+    # of mocap_dev no better (43.4 / 78.7 mm): the legs stretch instead of the body coming down
     ground_memory_kernel: str = "welsch"
     guess_iterations: int = 30
     robust_scale: float = 0.05
@@ -238,11 +239,13 @@ DESCRIPTIONS: dict[str, str] = {
     "support_kernel": "robust kernel of the support term: geman_mcclure or welsch (whose pull on a step well "
                       "above support_robust_m vanishes)",
     "w_ground_memory": "weight of the planted feet against the ground levels remembered from the frames already "
-                       "emitted (estimator/ground_memory.py; robust, so a step onto a box is left alone); 0 = off",
+                       "emitted (estimator/ground_memory.py; a foot on new ground, e.g. a box, is left alone); "
+                       "0 = off (nothing is remembered)",
     "ground_memory_s": "time constant over which remembered ground levels fade, s (a long walk on a gentle real "
                        "slope follows it)",
-    "ground_memory_robust_m": "Welsch scale of a planted foot's height off the nearest remembered level, m (levels "
-                              "closer than twice this are one)",
+    "ground_memory_robust_m": "scale of a planted foot's height off its remembered level, m (of the Welsch kernel, "
+                              "or the quadratic's curvature); levels closer than twice this are one, and a foot "
+                              "farther than twice this from every level is on new ground",
     "ground_memory_start_iteration": "Adam iteration of a window from which the ground-memory term applies; "
                                      "which level each foot stands on, or none (new ground), is decided then "
                                      "from the estimate, once its steps have formed",

@@ -60,10 +60,6 @@ class GroundMemory:
     def clear(self) -> None:
         self._levels = []
 
-    @property
-    def levels(self) -> list[GroundLevel]:
-        return list(self._levels)
-
     def heights(self) -> np.ndarray:
         """(L,) the remembered levels' heights, m world z (empty before the first window is emitted)."""
         return np.array([lv.height_m for lv in self._levels], dtype=np.float64)

@@ -302,7 +302,8 @@ class SlidingWindowEstimator:
         self.reports.append(rep)
         self.on_window(rep)
         end_final = start + (length if last else cfg.stride_frames)
-        self._remember_ground(result, self.pending_from - start, end_final - start)
+        if cfg.w_ground_memory > 0:  # only the memory term reads it
+            self._remember_ground(result, self.pending_from - start, end_final - start)
         self._emit_range(self.pending_from, end_final, (result, start, iteration, converged), start)
         self.prev, self.prev_start = result, start
         self.prev_meta = (iteration, converged)
