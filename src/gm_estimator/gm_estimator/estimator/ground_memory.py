@@ -4,8 +4,8 @@ m) made of the planted feet of the frames already emitted as final.
 Why: each window fits its images as well with its feet a centimetre higher, and the next window starts
 from there, so a level walk climbs in the estimate (real walks: the lower foot's height error rose 2.4-7.8
 cm over 3-4 s on 10 of 12 flat mocap bags while the camera height stayed within 0.8 cm, twentieth
-session; the per-window
-diagnostic of the twenty-first session saw each window's new frames about 1 cm above its kept ones). The
+session; the per-window diagnostic of the twenty-first session saw each window's new frames about 1 cm above
+its kept ones). The
 overlap term only ties a window to the 15 frames it shares with the previous one; the memory ties its
 planted feet to every level seen before, robustly (``losses.ground_memory_loss``), so that a real step
 onto a box is left alone and becomes a level of its own once the subject has stood on it.
