@@ -4,13 +4,12 @@ import json
 import numpy as np
 import torch
 
-from gm_estimator.body import procedural
-from gm_estimator.data.corpus import write_corpus
 from gm_estimator.known_camera import train
 from gm_estimator.known_camera.data import InputPool, RealMotionPool
 from gm_estimator.known_camera.model import (BodyDecoder, KnownCameraConfig, MotionDiscriminator, PoseDiscriminator,
                                              UNetGenerator, decode_output, motion_features, pose_features,
                                              reprojection_loss)
+from tests.tiny_corpus import write_tiny_corpus
 
 STEPS = 30
 TINY = KnownCameraConfig(channels=(16, 32, 64), motion_channels=16, pose_hidden=32)
@@ -48,19 +47,9 @@ def test_a_few_adversarial_steps_lower_the_reprojection_loss(walk_clips, skeleto
     assert reps[-1] < 0.5 * reps[0], reps
 
 
-def _tiny_corpus(path):
-    motions, splits = [], []
-    for i, (subject, split) in enumerate((("80", "train"), ("81", "train"), ("82", "val"))):
-        m = procedural.walk(duration=4.0, speed=1.0 + 0.2 * i, turn_rate=0.2 * i, seed=i).to_motion(name=f"{subject}_01")
-        m.subject = subject
-        motions.append(m)
-        splits.append(split)
-    write_corpus(path, motions, splits)
-
-
 def test_training_command_writes_checkpoint_curve_and_resumes(tmp_path):
     corpus = tmp_path / "corpus.npz"
-    _tiny_corpus(corpus)
+    write_tiny_corpus(corpus)
     out = tmp_path / "run"
     args = ["--data", str(corpus), "--out", str(out), "--steps-per-epoch", "2", "--pool", "2", "--val-cameras", "1",
             "--critic-motion", "1", "--critic-pose", "1", "--quiet"]

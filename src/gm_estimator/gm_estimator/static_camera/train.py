@@ -1,7 +1,7 @@
 """``python -m gm_estimator.static_camera.train``: train the static-camera regressor (thesis 4.4-4.5).
 
     python -m gm_estimator.static_camera.train --data /tmp/gm_corpus/corpus.npz --out DIR [--minutes M]
-        [--only-fc] [--no-pool] [--resume]
+        [--only-fc] [--no-pool] [--resume] [--init WEIGHTS [--lr-start LR]]
 
 Data: synthetic sequences (:mod:`.data`) of the corpus' training subjects only, generated on the fly
 into a pool of ``--pool`` sequences of 15-75 s; every step replaces ``--refresh`` of them with new ones
@@ -15,7 +15,9 @@ gradient-norm clipping.
 Validation after every epoch: ``VAL_SEQUENCES`` fixed 60 s sequences of the held-out subjects
 (07, 36), run one shot through ``inference.predict`` (the API path): loss and the evaluation metrics.
 Writes into ``--out``: ``last.pt`` (resumable checkpoint; ``--resume`` continues it, the sequence pool
-is re-synthesised), ``static_camera.pt`` (the latest weights, with metadata), ``history.json``,
+is re-synthesised; ``--init`` starts a new run from trained weights with a fresh optimiser, a warm restart
+whose cosine schedule runs from ``--lr-start`` over this run's budget, on data the earlier run never drew),
+``static_camera.pt`` (the latest weights, with metadata), ``history.json``,
 ``loss_curve.png``, ``data.json`` (clip lists).
 """
 from __future__ import annotations
@@ -112,8 +114,9 @@ def validate(model: StaticCameraNet, seqs, packed) -> dict:
     return m
 
 
-def lr_at(progress: float) -> float:
-    return LR_MIN + 0.5 * (LR - LR_MIN) * (1.0 + math.cos(math.pi * min(progress, 1.0)))
+def lr_at(progress: float, start: float = LR) -> float:
+    """Cosine decay from ``start`` at progress 0 to ``LR_MIN`` at 1."""
+    return LR_MIN + 0.5 * (start - LR_MIN) * (1.0 + math.cos(math.pi * min(progress, 1.0)))
 
 
 def plot_curves(history: list[dict], path: Path, title: str) -> None:
@@ -150,12 +153,18 @@ def main(argv=None) -> int:
     ap.add_argument("--only-fc", action="store_true", help="table 4.2 ablation: no temporal convs, no pooling")
     ap.add_argument("--no-pool", action="store_true", help="ablation: TCNN without global pooling")
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--init", default=None, metavar="WEIGHTS",
+                    help="start from these trained weights (their config) with a fresh optimiser: a warm restart")
+    ap.add_argument("--lr-start", type=float, default=LR,
+                    help="learning rate the cosine schedule starts from (a warm restart from --init uses less)")
     ap.add_argument("--batch", type=int, default=BATCH)
     ap.add_argument("--pool", type=int, default=POOL)
     ap.add_argument("--refresh", type=int, default=REFRESH)
     ap.add_argument("--val-sequences", type=int, default=VAL_SEQUENCES)
     tl.add_process_arguments(ap)
     a = ap.parse_args(argv)
+    if a.init and a.resume:
+        raise SystemExit("--init starts a new run and --resume continues one; pass one of them")
     out, command = tl.start(a, "gm_estimator.static_camera.train", argv)
 
     t_prep = time.time()
@@ -167,13 +176,18 @@ def main(argv=None) -> int:
     val_seqs = make_sequences(val_clips, a.val_sequences, VAL_SEED, skeleton=sk, progress=not a.quiet)
     val_packed = [pack(s) for s in val_seqs]
     ck_path, ck = tl.load_checkpoint(out, a.resume)
-    rng = tl.data_rng(a.seed, ck)
+    init = StaticCameraNet.load(a.init) if a.init else None
+    # A warm restart must not replay the sequences its weights were trained on: the data seed moves on by
+    # the epochs they saw (as a resumed run's does).
+    rng = tl.data_rng(a.seed, ck or ({"epoch": int(init.meta.get("epoch", 0))} if init else None))
     pool = SequencePool(train_clips, a.pool, rng, sk, progress=not a.quiet)
     print(f"data: {len(train_clips)} train clips, {len(val_clips)} val clips; {a.val_sequences} val sequences, "
           f"pool of {a.pool}; prepared in {time.time() - t_prep:.0f} s", flush=True)
 
     if ck:
         cfg = StaticCameraConfig(**ck["config"])
+    elif init is not None:
+        cfg = init.config
     elif a.only_fc:
         cfg = StaticCameraConfig.only_fc()
     else:
@@ -183,14 +197,21 @@ def main(argv=None) -> int:
     if ck:
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
+    elif init is not None:
+        model.load_state_dict(init.state_dict())  # the output statistics come with it
     else:
         model.set_target_stats(pool.targets())
     run = tl.TrainingRun(a.epochs, a.minutes, a.clock, ck)
+    # What the initial weights had already cost, so that a model card can add the legs up.
+    init_meta = ({"weights": str(a.init), "epoch": init.meta.get("epoch"), "cpu_s": init.meta.get("cpu_s"),
+                  "elapsed_s": init.meta.get("elapsed_s"), "init": init.meta.get("init")} if init else None)
+    if ck and "init" in ck:
+        init_meta = ck["init"]
     print(f"model: {cfg.name}, {model.num_parameters()} parameters", flush=True)
     model.train()
     while run.running():
         for _ in run.steps(a.steps_per_epoch, a.quiet):
-            lr = lr_at(run.progress())
+            lr = lr_at(run.progress(), a.lr_start)
             tl.set_lr([opt], lr)
             pool.refresh(a.refresh)
             k = int(pool.rng.integers(WINDOWS[0], WINDOWS[1] + 1))
@@ -208,8 +229,9 @@ def main(argv=None) -> int:
               f"val {vl['val_loss']:.2f}: translation {vl['translation_mm']:.0f} mm, FoV {vl['fov_deg']:.2f}, "
               f"pitch {vl['pitch_deg']:.2f}, roll {vl['roll_deg']:.2f} deg, height {vl['camera_height_mm']:.0f} mm, "
               f"MPJPE {vl['mpjpe_mm']:.0f} mm", flush=True)
-        run.save_checkpoint(ck_path, {"model": model.state_dict(), "opt": opt.state_dict()}, cfg.__dict__)
-        model.save(out / "static_camera.pt", meta=run.meta(vl, command=command))
+        run.save_checkpoint(ck_path, {"model": model.state_dict(), "opt": opt.state_dict()}, cfg.__dict__,
+                            init=init_meta)
+        model.save(out / "static_camera.pt", meta=run.meta(vl, command=command, init=init_meta))
         plot_curves(run.history, out / "loss_curve.png", f"static-camera regressor ({cfg.name})")
         run.write_history(out)
     run.done(out / "static_camera.pt")
