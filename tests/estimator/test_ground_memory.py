@@ -117,6 +117,26 @@ def test_the_quadratic_kernel_pulls_back_a_foot_that_overshot_its_level():
         L.ground_memory_loss(_feet(0.0, 0.0), contact, target, on, SCALE, "cauchy")
 
 
+def test_the_root_variant_lowers_the_pelvis_and_leaves_the_feet_to_the_pose():
+    """ground_memory_moves root: the same value, but the pull reaches only the pelvis height, so the body comes
+    down as a whole instead of the legs stretching."""
+    contact = torch.ones(10, 2)
+    target, on = torch.zeros(10, 2), torch.ones(10, 2, dtype=torch.bool)
+    values, grads = {}, {}
+    for moves in ("feet", "root"):
+        j = _feet(0.03, 0.03).requires_grad_(True)
+        loss = L.ground_memory_loss(j, contact, target, on, SCALE, "quadratic", moves)
+        loss.backward()
+        values[moves], grads[moves] = float(loss), j.grad
+    assert values["root"] == pytest.approx(values["feet"])
+    assert float(grads["root"][:, list(FOOT_JOINTS)].abs().sum()) == 0.0
+    assert float(grads["root"][:, L.PELVIS, 2].min()) > 0  # pulled down
+    assert float(grads["root"][:, L.PELVIS, 2].sum()) == pytest.approx(float(grads["feet"][..., 2].sum()))
+    assert float(grads["feet"][:, L.PELVIS].abs().sum()) == 0.0
+    with pytest.raises(ValueError):
+        L.ground_memory_loss(j, contact, target, on, SCALE, "quadratic", "knees")
+
+
 def test_a_swinging_foot_is_not_pulled():
     j = _feet(0.03, 0.03).requires_grad_(True)
     contact = torch.tensor([[1.0, 0.0]]).repeat(10, 1)

@@ -20,6 +20,7 @@ STEP_PLANE_LABEL_CHOICES = ("cvae", "geometry", "both")
 MAX_UP_LEAN_DEG = 30.0  # up_lean_deg beyond this is not a posture but a mistake
 SUPPORT_KERNEL_CHOICES = ("geman_mcclure", "welsch")  # robust kernels of losses.support_plane_loss
 GROUND_MEMORY_KERNEL_CHOICES = ("welsch", "quadratic")  # kernels of losses.ground_memory_loss
+GROUND_MEMORY_MOVES_CHOICES = ("feet", "root")  # what losses.ground_memory_loss's gradient moves
 
 
 @dataclass
@@ -98,6 +99,7 @@ class EstimatorConfig:
     # 37.2, 58.2, 34.1): the gate leaves new ground free, and the quadratic pulls an overshooting foot back; on all
     # of mocap_dev no better (43.4 / 78.7 mm): the legs stretch instead of the body coming down
     ground_memory_kernel: str = "welsch"
+    ground_memory_moves: str = "feet"
     guess_iterations: int = 30
     robust_scale: float = 0.05
     kinematic_contacts: bool = True
@@ -150,6 +152,9 @@ class EstimatorConfig:
             raise ValueError(f"ground_memory_start_iteration must be >= 0, got {self.ground_memory_start_iteration}")
         if not self.ground_memory_robust_m > 0:
             raise ValueError(f"ground_memory_robust_m must be > 0, got {self.ground_memory_robust_m}")
+        if self.ground_memory_moves not in GROUND_MEMORY_MOVES_CHOICES:
+            raise ValueError(f"ground_memory_moves {self.ground_memory_moves!r}: one of "
+                             f"{', '.join(GROUND_MEMORY_MOVES_CHOICES)}")
         if self.ground_memory_kernel not in GROUND_MEMORY_KERNEL_CHOICES:
             raise ValueError(f"ground_memory_kernel {self.ground_memory_kernel!r}: one of "
                              f"{', '.join(GROUND_MEMORY_KERNEL_CHOICES)}")
@@ -252,6 +257,9 @@ DESCRIPTIONS: dict[str, str] = {
     "ground_memory_kernel": "kernel of a planted foot's height off its level: welsch (its pull fades beyond about "
                             "3 x ground_memory_robust_m) or quadratic (the same curvature at the level, and it "
                             "pulls back a foot that overshoots; feet on new ground are free either way)",
+    "ground_memory_moves": "what the ground-memory pull moves: feet (the foot joints, so the legs may stretch or "
+                           "bend) or root (the pelvis height, so the whole body comes down onto the level with "
+                           "its pose unchanged by this term)",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
     "kinematic_contacts": "contacts for the skating term and L_S also from the estimate's slow feet, not only the cVAE head",
     "observed_contacts": "the skating term also holds still the stance foot the detections show (the foot moving "

@@ -13,10 +13,11 @@ import torch
 from ..body.contacts import C_FC, same_plane_streaks, step_plane_labels, step_plane_loss
 from ..body.topology import BLAZEPOSE_INDEX, FOOT_JOINTS, JOINT_INDEX
 from .camera import MIN_DEPTH_M, project, relative_motion, to_camera
-from .config import GROUND_MEMORY_KERNEL_CHOICES, SUPPORT_KERNEL_CHOICES
+from .config import GROUND_MEMORY_KERNEL_CHOICES, GROUND_MEMORY_MOVES_CHOICES, SUPPORT_KERNEL_CHOICES
 
 L_HIP, R_HIP = BLAZEPOSE_INDEX["left_hip"], BLAZEPOSE_INDEX["right_hip"]
 NECK = JOINT_INDEX["neck"]
+PELVIS = JOINT_INDEX["pelvis"]
 CONTACT_SOFTNESS = 0.05
 """m/s: width of the soft step from contact to swing around c_fc in ``contact_weights``."""
 
@@ -169,7 +170,7 @@ def assign_ground_levels(joints: torch.Tensor, levels: torch.Tensor, gate_m: flo
 
 
 def ground_memory_loss(joints: torch.Tensor, contact: torch.Tensor, target: torch.Tensor, on_level: torch.Tensor,
-                       robust_m: float, kernel: str = "welsch") -> torch.Tensor:
+                       robust_m: float, kernel: str = "welsch", moves: str = "feet") -> torch.Tensor:
     """Planted feet stand on a ground already walked on (``ground_memory.GroundMemory``): each planted foot's
     height against its level (``assign_ground_levels``), Welsch 1 - exp(-r^2 / (2 s^2)) with s = ``robust_m``,
     weighted by its contact. A window that climbs a few cm is pulled back onto the level, while feet the
@@ -178,9 +179,18 @@ def ground_memory_loss(joints: torch.Tensor, contact: torch.Tensor, target: torc
     kernel: "welsch", or "quadratic" r^2 / (2 s^2) (the same curvature at the level; it keeps pulling a foot that
     has overshot its level by more than 3 s, where the Welsch pull has faded).
 
+    moves: "feet" (the gradient reaches the foot joints, so the legs may stretch rather than the body come down)
+    or "root" (the foot heights are the pelvis height plus a constant offset, so only the pelvis height feels the
+    pull and the body is lowered as a whole). The value is the same.
+
     joints (T, 24, 3) m world z up; contact (T, 2) weights of FOOT_JOINTS (constants); target (T, 2) m;
     on_level (T, 2) bool."""
     z = joints[:, list(FOOT_JOINTS), 2]
+    if moves == "root":
+        pelvis = joints[:, PELVIS:PELVIS + 1, 2]
+        z = pelvis + (z - pelvis).detach()
+    elif moves != "feet":
+        raise ValueError(f"ground memory moves {moves!r}: one of {', '.join(GROUND_MEMORY_MOVES_CHOICES)}")
     u = 0.5 * (z - target).square() / robust_m ** 2
     if kernel == "welsch":
         rho = 1.0 - torch.exp(-u)

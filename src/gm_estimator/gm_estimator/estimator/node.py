@@ -49,7 +49,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from ..cvae.rollout import load_pretrained
 from ..diagnostics import Diagnostics
 from ..ros_runtime import declare, run_main
-from .config import (DESCRIPTIONS, GROUND_MEMORY_KERNEL_CHOICES, MAX_UP_LEAN_DEG, SCHEDULES, STANCE_RULE_CHOICES, STEP_PLANE_LABEL_CHOICES, VARIANTS,
+from .config import (DESCRIPTIONS, GROUND_MEMORY_KERNEL_CHOICES, GROUND_MEMORY_MOVES_CHOICES, MAX_UP_LEAN_DEG, SCHEDULES, STANCE_RULE_CHOICES, STEP_PLANE_LABEL_CHOICES, VARIANTS,
                      EstimatorConfig)
 from .observations import FrameObservation
 from .pairing import FramePairer
@@ -104,7 +104,8 @@ class EstimatorNode(Node):
             kw[f.name] = declare(self, f.name, default, DESCRIPTIONS[f.name], low=lo, high=hi,
                                  choices={"schedule": SCHEDULES, "stance_rule": STANCE_RULE_CHOICES,
                                           "step_plane_labels": STEP_PLANE_LABEL_CHOICES,
-                                          "ground_memory_kernel": GROUND_MEMORY_KERNEL_CHOICES}.get(f.name))
+                                          "ground_memory_kernel": GROUND_MEMORY_KERNEL_CHOICES,
+                                          "ground_memory_moves": GROUND_MEMORY_MOVES_CHOICES}.get(f.name))
         kw["camera_pose"] = tuple(float(v) for v in kw["camera_pose"])
         self.config = base.with_(**kw)
         EstimatorConfig.__post_init__(self.config)
