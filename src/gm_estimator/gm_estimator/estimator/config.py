@@ -99,6 +99,8 @@ class EstimatorConfig:
     # 37.2, 58.2, 34.1): the gate leaves new ground free, and the quadratic pulls an overshooting foot back; on all
     # of mocap_dev no better (43.4 / 78.7 mm): the legs stretch instead of the body coming down
     ground_memory_kernel: str = "welsch"
+    # root (twenty-second session; quadratic from 240): the pelvis no longer rises (mocap_dev 2.6 -> -1.1 cm), but
+    # subject 44.8 / 83.5 mm and dev MPJPE 27.8 -> 37.5 mm: the latents that lower the pelvis change the pose too
     ground_memory_moves: str = "feet"
     guess_iterations: int = 30
     robust_scale: float = 0.05
