@@ -137,7 +137,7 @@ def main(argv=None) -> int:
     out = Path(a.out)
     for d in ("bags", "runs", "logs"):
         (out / d).mkdir(parents=True, exist_ok=True)
-    variants = a.variants.split(",")
+    variants = [x for x in a.variants.split(",") if x]  # empty: only the schedules
     records = []
     t0 = time.time()
     for terrain in a.terrains.split(","):
