@@ -127,7 +127,7 @@ def test_the_root_variant_lowers_the_pelvis_and_leaves_the_feet_to_the_pose():
         j = _feet(0.03, 0.03).requires_grad_(True)
         loss = L.ground_memory_loss(j, contact, target, on, SCALE, "quadratic", moves)
         loss.backward()
-        values[moves], grads[moves] = float(loss), j.grad
+        values[moves], grads[moves] = float(loss.detach()), j.grad
     assert values["root"] == pytest.approx(values["feet"])
     assert float(grads["root"][:, list(FOOT_JOINTS)].abs().sum()) == 0.0
     assert float(grads["root"][:, L.PELVIS, 2].min()) > 0  # pulled down
