@@ -202,11 +202,15 @@ def main(argv=None) -> int:
     else:
         model.set_target_stats(pool.targets())
     run = tl.TrainingRun(a.epochs, a.minutes, a.clock, ck)
-    # What the initial weights had already cost, so that a model card can add the legs up.
-    init_meta = ({"weights": str(a.init), "epoch": init.meta.get("epoch"), "cpu_s": init.meta.get("cpu_s"),
-                  "elapsed_s": init.meta.get("elapsed_s"), "init": init.meta.get("init")} if init else None)
-    if ck and "init" in ck:
-        init_meta = ck["init"]
+    # What the initial weights had already cost, so that a model card can add the legs up (a resumed run
+    # carries its own; --init and --resume exclude each other).
+    if ck:
+        init_meta = ck.get("init")
+    elif init is not None:
+        init_meta = {"weights": str(a.init), "epoch": init.meta.get("epoch"), "cpu_s": init.meta.get("cpu_s"),
+                     "elapsed_s": init.meta.get("elapsed_s"), "init": init.meta.get("init")}
+    else:
+        init_meta = None
     print(f"model: {cfg.name}, {model.num_parameters()} parameters", flush=True)
     model.train()
     while run.running():
