@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
@@ -101,6 +102,25 @@ def test_graph_removes_its_parameters_folder_when_it_ends(tmp_path, monkeypatch)
     runner = GraphRunner(GraphSpec([NodeSpec("quick", "quick")], exit_when=["quick"]), quiet=True, grace_s=5.0)
     assert runner.run() == 0
     assert runner._tmp and not os.path.exists(runner._tmp), "the parameters folder was left behind"
+
+
+def test_live_graph_runs_on_past_a_failed_node_and_removes_its_parameters_folder(tmp_path, monkeypatch):
+    """gm-live's runner (`live.run_graph`): a node that fails leaves the others running until the duration
+    ends, and the parameters folder is gone afterwards (gm-live runs had left one in /tmp each)."""
+    from gm_eval.live import run_graph
+
+    (tmp_path / "sleeper.py").write_text("import time\ntime.sleep(300)\n")
+    (tmp_path / "failer.py").write_text("import sys\nsys.exit(3)\n")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")])))
+    temp_root = tmp_path / "temp"
+    temp_root.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp_root))
+    t0 = time.monotonic()
+    code = run_graph(GraphSpec([NodeSpec("sleeper", "sleeper"), NodeSpec("failer", "failer")]), duration_s=3.0,
+                     grace_s=5.0, log_dir=str(tmp_path / "logs"))
+    assert code == 1, "the failed node was not reported"
+    assert time.monotonic() - t0 >= 3.0, "the graph stopped before its duration"
+    assert list(temp_root.iterdir()) == [], "the parameters folder was left behind"
 
 
 def test_graph_nodes_stop_cleanly_when_the_graph_process_is_killed(tmp_path):

@@ -178,18 +178,26 @@ class GraphRunner:
         if not self.settled():
             print(f"gm-graph: the graph did not settle within {self.settle_timeout_s:g} s; stopping it", file=sys.stderr)
 
-    def run(self) -> int:
+    def run(self, duration_s: float = 0.0, on_poll=None, poll_s: float = POLL_S, stop_on_failure: bool = True,
+            label: str = "gm-graph") -> int:
+        """Start the nodes and run until Ctrl-C/SIGTERM, ``duration_s`` (0 = no limit), the exit_when
+        nodes exit (then settle), every node exits, or (``stop_on_failure``) a node fails. Always stops
+        the nodes and removes the parameters folder. ``on_poll(runner)`` is called every ``poll_s``
+        (monitoring). Returns 1 if a node exited with a failure code, else 0."""
         def _on_signal(signum, frame):
             raise KeyboardInterrupt
 
         old_int = signal.signal(signal.SIGINT, _on_signal)
         old_term = signal.signal(signal.SIGTERM, _on_signal)
+        t0 = time.monotonic()
         try:
             self.start()
             while True:
-                failed = self._failed()
+                if duration_s and time.monotonic() - t0 >= duration_s:
+                    break
+                failed = self._failed() if stop_on_failure else None
                 if failed:  # the rest would wait for it (a paced player, the estimator) until a timeout
-                    print(f"gm-graph: node {failed} failed; stopping the graph", file=sys.stderr)
+                    print(f"{label}: node {failed} failed; stopping the graph", file=sys.stderr)
                     break
                 if self.spec.exit_when and self._all_exited(self.spec.exit_when):
                     self._settle()
@@ -197,7 +205,9 @@ class GraphRunner:
                     break
                 if self._all_exited(self.procs):
                     break
-                time.sleep(POLL_S)
+                if on_poll is not None:
+                    on_poll(self)
+                time.sleep(poll_s)
         except KeyboardInterrupt:
             pass
         finally:
@@ -210,7 +220,7 @@ class GraphRunner:
         # A node stopped by our SIGINT exits 0 (or -2/130); anything else is a failure to report.
         bad = {n: c for n, c in codes.items() if c not in OK_CODES}
         for n, c in bad.items():
-            print(f"gm-graph: node {n} exited with code {c}", file=sys.stderr)
+            print(f"{label}: node {n} exited with code {c}", file=sys.stderr)
         return 1 if bad else 0
 
 

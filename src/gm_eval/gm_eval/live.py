@@ -28,7 +28,6 @@ each frame and the estimator's counters (LatencyMonitor: also used by tests and 
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 import time
@@ -270,38 +269,11 @@ def monitor_line(mon: LatencyMonitor, since_ns: int = 0) -> str:
 
 def run_graph(spec: GraphSpec, *, duration_s: float = 0.0, log_dir: str | None = None, grace_s: float = 15.0,
               on_poll=None, poll_s: float = POLL_S) -> int:
-    """Run a graph until Ctrl-C/SIGTERM, ``duration_s`` (0 = no limit), or its exit_when nodes exit.
+    """Run a live graph until Ctrl-C/SIGTERM, ``duration_s`` (0 = no limit), or its exit_when nodes exit.
+    A node that fails does not stop the others (the estimator degrades without a partner and says so).
     ``on_poll(runner)`` is called every ``poll_s`` (monitoring). Returns gm-graph's exit code."""
-    runner = GraphRunner(spec, log_dir=log_dir, grace_s=grace_s)
-
-    def _on_signal(signum, frame):
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGINT, _on_signal), signal.signal(signal.SIGTERM, _on_signal)
-    t0 = time.monotonic()
-    try:
-        runner.start()
-        while True:
-            if duration_s and time.monotonic() - t0 >= duration_s:
-                break
-            if spec.exit_when and runner._all_exited(spec.exit_when):
-                time.sleep(spec.stop_delay_s)
-                break
-            if runner._all_exited(runner.procs):
-                break
-            if on_poll is not None:
-                on_poll(runner)
-            time.sleep(poll_s)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        runner.stop()
-        signal.signal(signal.SIGINT, old[0])
-        signal.signal(signal.SIGTERM, old[1])
-    bad = {n: p.returncode for n, p in runner.procs.items() if p.returncode not in (0, -signal.SIGINT, 130)}
-    for n, c in bad.items():
-        print(f"gm-live: node {n} exited with code {c}", file=sys.stderr)
-    return 1 if bad else 0
+    return GraphRunner(spec, log_dir=log_dir, grace_s=grace_s).run(
+        duration_s=duration_s, on_poll=on_poll, poll_s=poll_s, stop_on_failure=False, label="gm-live")
 
 
 def main(argv=None) -> int:
