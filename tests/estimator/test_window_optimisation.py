@@ -402,3 +402,26 @@ def test_a_warm_window_guess_continues_the_kept_frames_root(model):
     on, elsewhere = _seam_jump_m(model, True)
     assert on < 0.5 * off, (off, on)
     assert on < 3.0 * elsewhere, (on, elsewhere)
+
+
+def test_root_smoothness_term_is_zero_for_steady_motion_and_grows_with_jitter():
+    from gm_estimator.estimator.losses import root_smoothness_loss
+
+    t = torch.arange(20, dtype=torch.float32)[:, None, None]
+    steady = torch.zeros(20, 24, 3) + t * torch.tensor([0.04, 0.01, 0.0])  # 1.2 m/s, constant velocity
+    jitter = steady.clone()
+    jitter[1::2, 0, 2] += 0.005  # a 5 mm up-down at every other frame
+    assert float(root_smoothness_loss(steady)) < 1e-12
+    assert float(root_smoothness_loss(jitter)) == pytest.approx((2 * 0.005) ** 2, rel=0.05)
+
+
+def test_root_smoothness_weight_calms_the_fitted_pelvis(model, scene):
+    """w_root_smooth: the same window fitted with the term has a smoother pelvis path."""
+    from gm_estimator.estimator.losses import root_smoothness_loss
+
+    acc = []
+    for w in (0.0, 5000.0):
+        torch.manual_seed(0)
+        opt, state, odo, _ = _window(model, scene, w_root_smooth=w)
+        acc.append(float(root_smoothness_loss(opt.optimise(state, 60, odo).joints)))
+    assert acc[1] < 0.7 * acc[0], acc

@@ -66,6 +66,7 @@ class EstimatorConfig:
     # L_S off / geometry labels: subject 48.2 / 50.2 mm (flat 50.6 / 45.3, obstacle 46.5 / 53.4)
     step_plane_labels: str = "geometry"
     w_camera_smooth: float = 500.0
+    w_root_smooth: float = 0.0
     w_overlap: float = 10.0
     w_focal_prior: float = 0.05
     w_upright: float = 100.0
@@ -224,6 +225,8 @@ DESCRIPTIONS: dict[str, str] = {
     "w_skate": "weight of the contact foot velocity term, per (m/frame)^2",
     "w_step_plane": "weight of L_S, step planes (eq. 5.13), per m",
     "w_camera_smooth": "weight of the camera acceleration penalty",
+    "w_root_smooth": "weight of the pelvis' acceleration in the world, per (m/frame^2)^2: the subject's "
+                     "centre of mass moves smoothly, where a root fitted to noisy keypoints jitters (0 = off)",
     "w_upright": "weight of the mean trunk verticality (fixes the world tilt gauge)",
     "w_focal_prior": "weight of odometry's self-calibrated focal (per squared std of log f), variants with odometry",
     "w_overlap": "weight of continuity with the previous window on overlapping frames, per m^2",

@@ -224,6 +224,15 @@ def camera_smoothness_loss(R_wc: torch.Tensor, centre: torch.Tensor) -> torch.Te
     return acc.square().sum(-1).mean() + racc.square().sum((-1, -2)).mean()
 
 
+def root_smoothness_loss(joints: torch.Tensor) -> torch.Tensor:
+    """The subject's centre of mass moves smoothly: mean squared second difference of the pelvis
+    (joint 0) over the window, (m/frame^2)^2. joints (T, 24, 3) metres, world frame."""
+    if joints.shape[0] < 3:
+        return joints.new_zeros(())
+    root = joints[:, 0]
+    return (root[2:] - 2 * root[1:-1] + root[:-2]).square().sum(-1).mean()
+
+
 def odometry_bias_loss(R_wc: torch.Tensor, centre: torch.Tensor, odo_R: torch.Tensor, odo_t: torch.Tensor,
                        rot_valid: torch.Tensor, trans_known: torch.Tensor, s_rt: float) -> torch.Tensor:
     """Distance of the cVAE camera path to the odometry deltas (5.5.2, the same form as eq. 5.22):

@@ -385,6 +385,8 @@ class WindowOptimizer:
         skate_contact = contact if s.stance_contact is None else torch.maximum(contact, s.stance_contact)
         terms["skate"] = L.contact_skate_loss(j, skate_contact)
         terms["camera_smooth"] = L.camera_smoothness_loss(R_wc, s.centre)
+        if cfg.w_root_smooth > 0:
+            terms["root_smooth"] = L.root_smoothness_loss(j)
         terms["overlap"] = L.overlap_loss(j, s.centre, s.prev_joints, s.prev_centre)
         terms["upright"] = L.upright_loss(j)
         if cfg.use_step_planes and cfg.w_step_plane > 0:
@@ -399,7 +401,7 @@ class WindowOptimizer:
             terms["ground_memory"] = L.ground_memory_loss(j, contact, *s.ground_target, cfg.ground_memory_robust_m,
                                                           cfg.ground_memory_kernel, cfg.ground_memory_moves)
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
-             "camera_smooth": cfg.w_camera_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane,
+             "camera_smooth": cfg.w_camera_smooth, "root_smooth": cfg.w_root_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane,
              "support": cfg.w_support, "ground_memory": cfg.w_ground_memory}
         if cfg.w_camera_level > 0 and not cfg.fixed_camera:
             terms["camera_level"] = L.camera_level_loss(s.centre, cfg.support_lag_frames, cfg.fps)
