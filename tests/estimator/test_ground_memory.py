@@ -182,7 +182,8 @@ def test_a_window_holds_its_planted_feet_to_the_remembered_ground(model):
 def test_sliding_windows_remember_the_emitted_ground_and_forget_it_on_a_cold_start(model):
     frames, deltas, _ = walk_scene(40, seed=1)
     cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=16, stride_frames=8, iterations=3,
-                                      refine_iterations=1, cold_focal_wait_frames=0, w_ground_memory=1.0)
+                                      refine_iterations=1, cold_focal_wait_frames=0, w_ground_memory=1.0,
+                                      w_root_smooth=0.0)  # 3 steps: only the memory's plumbing is tested here
     est = SlidingWindowEstimator(model, cfg, None, lambda f: None)
     for d in deltas:
         est.add_delta(d)

@@ -425,3 +425,12 @@ def test_root_smoothness_weight_calms_the_fitted_pelvis(model, scene):
         opt, state, odo, _ = _window(model, scene, w_root_smooth=w)
         acc.append(float(root_smoothness_loss(opt.optimise(state, 60, odo).joints)))
     assert acc[1] < 0.7 * acc[0], acc
+
+
+def test_root_smoothness_vertical_factor_leaves_vertical_shake_out():
+    from gm_estimator.estimator.losses import root_smoothness_loss
+
+    j = torch.zeros(20, 24, 3)
+    j[1::2, 0, 2] += 0.005  # vertical shake only
+    assert float(root_smoothness_loss(j, vertical_factor=0.0)) == 0.0
+    assert float(root_smoothness_loss(j, vertical_factor=0.5)) == pytest.approx(0.5 * float(root_smoothness_loss(j)))

@@ -66,7 +66,12 @@ class EstimatorConfig:
     # L_S off / geometry labels: subject 48.2 / 50.2 mm (flat 50.6 / 45.3, obstacle 46.5 / 53.4)
     step_plane_labels: str = "geometry"
     w_camera_smooth: float = 500.0
-    w_root_smooth: float = 0.0
+    # 0 -> 3000 (twenty-third session): the fitted pelvis had about twice the truth's acceleration. Subject flat /
+    # obstacle mm, 0 / 1000 / 3000 / 10000: mocap_dev 42.4 / 71.3, 37.9 / 63.8, 36.6 / 71.4, 32.0 / 71.7; dev d1-d10
+    # 43.3 / 43.8, 32.1 / 46.5, 30.0 / 40.9, 34.4 / 42.5. 10000 was as good on the means but smoother than real
+    # walks (their pelvis bob); 3000 leaves the estimate's high-frequency motion just under the truth's
+    w_root_smooth: float = 3000.0
+    root_smooth_vertical_factor: float = 1.0
     w_overlap: float = 10.0
     w_focal_prior: float = 0.05
     w_upright: float = 100.0
@@ -161,6 +166,8 @@ class EstimatorConfig:
         if self.ground_memory_kernel not in GROUND_MEMORY_KERNEL_CHOICES:
             raise ValueError(f"ground_memory_kernel {self.ground_memory_kernel!r}: one of "
                              f"{', '.join(GROUND_MEMORY_KERNEL_CHOICES)}")
+        if not 0.0 <= self.root_smooth_vertical_factor <= 1.0:
+            raise ValueError(f"root_smooth_vertical_factor must be in [0, 1], got {self.root_smooth_vertical_factor}")
         if not 0.0 <= self.rotation_only_min_fraction <= 1.0:
             raise ValueError(f"rotation_only_min_fraction must be in [0, 1], got {self.rotation_only_min_fraction}")
         if not 0.0 <= self.lr_decay_fraction <= 1.0:
@@ -227,6 +234,8 @@ DESCRIPTIONS: dict[str, str] = {
     "w_camera_smooth": "weight of the camera acceleration penalty",
     "w_root_smooth": "weight of the pelvis' acceleration in the world, per (m/frame^2)^2: the subject's "
                      "centre of mass moves smoothly, where a root fitted to noisy keypoints jitters (0 = off)",
+    "root_smooth_vertical_factor": "share of w_root_smooth on the pelvis' vertical acceleration (0-1; 0 leaves "
+                                   "steps up and down to the prior)",
     "w_upright": "weight of the mean trunk verticality (fixes the world tilt gauge)",
     "w_focal_prior": "weight of odometry's self-calibrated focal (per squared std of log f), variants with odometry",
     "w_overlap": "weight of continuity with the previous window on overlapping frames, per m^2",

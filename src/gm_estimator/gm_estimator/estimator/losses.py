@@ -224,13 +224,15 @@ def camera_smoothness_loss(R_wc: torch.Tensor, centre: torch.Tensor) -> torch.Te
     return acc.square().sum(-1).mean() + racc.square().sum((-1, -2)).mean()
 
 
-def root_smoothness_loss(joints: torch.Tensor) -> torch.Tensor:
+def root_smoothness_loss(joints: torch.Tensor, vertical_factor: float = 1.0) -> torch.Tensor:
     """The subject's centre of mass moves smoothly: mean squared second difference of the pelvis
-    (joint 0) over the window, (m/frame^2)^2. joints (T, 24, 3) metres, world frame."""
+    (joint 0) over the window, (m/frame^2)^2, its vertical part weighted by ``vertical_factor``.
+    joints (T, 24, 3) metres, world frame, z up."""
     if joints.shape[0] < 3:
         return joints.new_zeros(())
     root = joints[:, 0]
-    return (root[2:] - 2 * root[1:-1] + root[:-2]).square().sum(-1).mean()
+    acc = (root[2:] - 2 * root[1:-1] + root[:-2]).square()
+    return (acc[:, 0] + acc[:, 1] + float(vertical_factor) * acc[:, 2]).mean()
 
 
 def odometry_bias_loss(R_wc: torch.Tensor, centre: torch.Tensor, odo_R: torch.Tensor, odo_t: torch.Tensor,

@@ -386,7 +386,7 @@ class WindowOptimizer:
         terms["skate"] = L.contact_skate_loss(j, skate_contact)
         terms["camera_smooth"] = L.camera_smoothness_loss(R_wc, s.centre)
         if cfg.w_root_smooth > 0:
-            terms["root_smooth"] = L.root_smoothness_loss(j)
+            terms["root_smooth"] = L.root_smoothness_loss(j, cfg.root_smooth_vertical_factor)
         terms["overlap"] = L.overlap_loss(j, s.centre, s.prev_joints, s.prev_centre)
         terms["upright"] = L.upright_loss(j)
         if cfg.use_step_planes and cfg.w_step_plane > 0:
