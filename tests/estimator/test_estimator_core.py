@@ -105,6 +105,12 @@ def test_config_rejects_an_up_lean_beyond_a_posture():
         EstimatorConfig(up_lean_deg=45.0)
 
 
+def test_config_rejects_a_root_smooth_vertical_factor_outside_zero_to_one():
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match="root_smooth_vertical_factor"):
+            EstimatorConfig(root_smooth_vertical_factor=bad)
+
+
 def test_stance_foot_path_recovers_a_camera_moving_past_a_static_foot():
     """A foot that stays put in the world fixes the camera's translation (initialisation step 3)."""
     T = 20
