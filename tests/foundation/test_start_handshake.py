@@ -133,7 +133,9 @@ def test_graph_nodes_stop_cleanly_when_the_graph_process_is_killed(tmp_path):
     graph = tmp_path / "g.yaml"
     graph.write_text(yaml.safe_dump({"nodes": {"gm_recorder": {"module": "gm_eval.recorder", "params": {
         "bag": str(out), "topics": ["/g/delta"], "types": ["/g/delta=gm_msgs/msg/CameraDelta"]}}}}))
-    proc = subprocess.Popen([sys.executable, "-m", "gm_eval.graph", str(graph), "--log-dir", str(tmp_path / "logs")])
+    # SIGKILL leaves gm-graph no chance to remove its parameters folder: keep it under tmp_path, not /tmp
+    proc = subprocess.Popen([sys.executable, "-m", "gm_eval.graph", str(graph), "--log-dir", str(tmp_path / "logs")],
+                            env=dict(os.environ, TMPDIR=str(tmp_path)))
     with SpinningNode("gm_test_probe") as sn:
         assert wait_for(lambda: sn.node.count_subscribers("/g/delta") >= 1, 60), "the recorder never came up"
         proc.kill()
