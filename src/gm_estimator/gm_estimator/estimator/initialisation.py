@@ -30,6 +30,7 @@ from ..body.keypoints import blazepose_from_skeleton
 from ..body.rotations import matrix_to_rot6d, rot6d_to_matrix, rot_z
 from ..body.skeleton import DEFAULT_HEIGHT_M, SkeletonModel
 from ..body.topology import BLAZEPOSE_INDEX, NUM_JOINTS
+from .losses import second_difference
 
 _B = BLAZEPOSE_INDEX
 L_HIP, R_HIP = _B["left_hip"], _B["right_hip"]
@@ -278,7 +279,7 @@ def fit_skeleton(landmarks_w: np.ndarray, conf: np.ndarray, skeleton: SkeletonMo
         loss = ((lm - target).square().sum(-1) * w).sum() / denom
         loss = loss + IK_REST_WEIGHT * (p6[:, 1:] - rest6).square().sum() / T
         if T > 2:
-            loss = loss + IK_SMOOTH_WEIGHT * (j[2:] - 2 * j[1:-1] + j[:-2]).square().sum(-1).mean()
+            loss = loss + IK_SMOOTH_WEIGHT * second_difference(j).square().sum(-1).mean()
         loss.backward()
         opt.step()
     with torch.no_grad():

@@ -214,13 +214,19 @@ def camera_level_loss(centre: torch.Tensor, lag_frames: int, fps: float) -> torc
     return vz.square().mean()
 
 
+def second_difference(x: torch.Tensor) -> torch.Tensor:
+    """(T, ...) -> (T - 2, ...) x[t+1] - 2 x[t] + x[t-1] along the first (time) axis: the per-frame^2
+    acceleration of a path sampled once per frame."""
+    return x[2:] - 2 * x[1:-1] + x[:-2]
+
+
 def camera_smoothness_loss(R_wc: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
     """Handheld cameras move smoothly: mean squared second difference of the centres (m/frame^2)^2
     plus that of the orientation matrices (Frobenius, per frame^2)."""
     if centre.shape[0] < 3:
         return centre.new_zeros(())
-    acc = centre[2:] - 2 * centre[1:-1] + centre[:-2]
-    racc = R_wc[2:] - 2 * R_wc[1:-1] + R_wc[:-2]
+    acc = second_difference(centre)
+    racc = second_difference(R_wc)
     return acc.square().sum(-1).mean() + racc.square().sum((-1, -2)).mean()
 
 
@@ -230,8 +236,7 @@ def root_smoothness_loss(joints: torch.Tensor, vertical_factor: float = 1.0) -> 
     joints (T, 24, 3) metres, world frame, z up."""
     if joints.shape[0] < 3:
         return joints.new_zeros(())
-    root = joints[:, 0]
-    acc = (root[2:] - 2 * root[1:-1] + root[:-2]).square()
+    acc = second_difference(joints[:, 0]).square()
     return (acc[:, 0] + acc[:, 1] + float(vertical_factor) * acc[:, 2]).mean()
 
 
