@@ -107,12 +107,13 @@ COLUMNS = (("subject_mm", "subject mm"), ("depth_mm", "depth mm (mean abs)"), ("
            ("camera_mm", "camera mm"))
 
 
-def table(rows: dict[str, dict]) -> str:
-    """Markdown table of :func:`run_row` results (one row per run, then the means)."""
-    lines = ["| run | " + " | ".join(c for _, c in COLUMNS) + " |", "|" + "---|" * (len(COLUMNS) + 1)]
+def table(rows: dict[str, dict], columns=COLUMNS, digits: int = 1) -> str:
+    """Markdown table of per-run results (one row per run, then the means); ``columns`` are (key, header)
+    pairs, :func:`run_row`'s by default."""
+    lines = ["| run | " + " | ".join(c for _, c in columns) + " |", "|" + "---|" * (len(columns) + 1)]
     for name, row in rows.items():
-        lines.append(f"| {name} | " + " | ".join(f"{row[k]:.1f}" for k, _ in COLUMNS) + " |")
-    lines.append("| mean | " + " | ".join(f"{np.nanmean([r[k] for r in rows.values()]):.1f}" for k, _ in COLUMNS)
+        lines.append(f"| {name} | " + " | ".join(f"{row[k]:.{digits}f}" for k, _ in columns) + " |")
+    lines.append("| mean | " + " | ".join(f"{np.nanmean([r[k] for r in rows.values()]):.{digits}f}" for k, _ in columns)
                  + " |")
     return "\n".join(lines)
 

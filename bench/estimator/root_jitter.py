@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
-from error_split import run_row
+from error_split import run_row, table
 
 M_TO_MM = 1000.0
 DEFAULT_WINDOW_FRAMES = 15
@@ -72,11 +72,7 @@ def main(argv=None) -> int:
         if not runs:
             raise SystemExit(f"no runs *.{a.variant}.{tag} under {root / 'runs'}")
         rows = {r.name.split(".")[0]: jitter_row(root / "bags" / r.name.split(".")[0], r, a.window) for r in runs}
-        lines += [f"tag {tag}:", "", "| run | " + " | ".join(c for _, c in COLUMNS) + " |",
-                  "|" + "---|" * (len(COLUMNS) + 1)]
-        lines += [f"| {n} | " + " | ".join(f"{row[k]:.1f}" for k, _ in COLUMNS) + " |" for n, row in rows.items()]
-        lines += ["| mean | " + " | ".join(f"{np.nanmean([r[k] for r in rows.values()]):.1f}" for k, _ in COLUMNS)
-                  + " |", ""]
+        lines += [f"tag {tag}:", "", table(rows, COLUMNS), ""]
     text = "\n".join(lines)
     print(text)
     if a.out:

@@ -1,0 +1,127 @@
+"""Diagnostic: how far the estimated camera is tilted from the true one, window by window.
+
+    python bench/estimator/camera_tilt.py --root DIR --tags TAG[,TAG...] [--variant complete] [--windows]
+        [--out FILE.md]
+
+DIR is a ``dev_set.py`` folder (DIR/bags/NAME, DIR/runs/NAME.VARIANT.TAG). For each run, on every frame that has
+both a true camera pose and a final estimate:
+
+* pitch error: elevation of the optical axis above the horizontal, estimate minus truth, degrees (positive: the
+  estimate looks more upward than the real camera did);
+* roll error: elevation of the camera's x axis, estimate minus truth, degrees;
+* pelvis-above-camera error: (pelvis z - camera z), estimate minus truth, mm. The subject's image position fixes
+  the pelvis ray in the camera, so at distance d a pitch error e moves the pelvis by about d * e vertically; this
+  is how a tilted camera shows in the subject's height.
+
+No alignment is needed: both angles are against world z, which the estimate and the truth share (z up).
+``--windows`` adds one row per estimator window (the ``window_id`` of the estimates) for each run.
+
+Twenty-fourth session: on mocap_dev the worst bags were tilted by 2-4 deg (md14, 03_03: +2.5 deg over the whole
+run; md6, 12_02: +0.5 deg in windows 1-2, then +3.5 deg from window 3 on), against 0.3 deg on md1.
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import math
+from pathlib import Path
+
+import numpy as np
+
+from error_split import ESTIMATE_TOPIC, _rotation, estimate_rank, table, true_camera_rotations
+from gm_detect.bag import BagReader
+from gm_eval.score import load_estimate, load_ground_truth
+
+M_TO_MM = 1000.0
+OPTICAL_AXIS = np.array([0.0, 0.0, 1.0])
+"""The camera's optical axis in its own (OpenCV) frame."""
+CAMERA_X_AXIS = np.array([1.0, 0.0, 0.0])
+"""The camera's x axis (image right) in its own frame: its elevation is the roll."""
+
+
+def elevation_deg(R_wc: np.ndarray, axis: np.ndarray) -> float:
+    """Elevation (deg) above the world's horizontal plane (z up) of a camera ``axis`` under orientation R_wc."""
+    v = R_wc @ axis
+    return math.degrees(math.asin(float(np.clip(v[2], -1.0, 1.0))))
+
+
+def estimated_camera_rotations(run: Path) -> dict[int, tuple[np.ndarray, int]]:
+    """frame index -> (R_wc (3, 3), window id) of each frame's final estimate (``estimate_rank``)."""
+    best: dict[int, tuple] = {}
+    with BagReader(run) as r:
+        for arrival, (_, _, msg) in enumerate(r.messages([ESTIMATE_TOPIC])):
+            k = int(msg.frame_index)
+            key = estimate_rank(msg, arrival)
+            if k not in best or best[k][0] < key:
+                best[k] = (key, _rotation(msg.camera_pose.orientation), int(msg.window_id))
+    return {k: (R, w) for k, (_, R, w) in best.items()}
+
+
+def tilt_frames(bag: Path, run: Path) -> dict[str, np.ndarray]:
+    """Per-frame arrays over the frames both have: index, window, pitch_err / roll_err (deg), height_err (mm)."""
+    truth, est = true_camera_rotations(bag), estimated_camera_rotations(run)
+    gt, e = load_ground_truth(bag), load_estimate(run)
+    gt_row = {int(f): i for i, f in enumerate(gt.frame_index)}
+    e_row = {int(f): i for i, f in enumerate(e.frame_index)}
+    frames = sorted(set(truth) & set(est) & set(gt_row) & set(e_row))
+    if not frames:
+        raise SystemExit(f"{run}: no frame with both a true camera pose and an estimate")
+    pitch = [elevation_deg(est[k][0], OPTICAL_AXIS) - elevation_deg(truth[k], OPTICAL_AXIS) for k in frames]
+    roll = [elevation_deg(est[k][0], CAMERA_X_AXIS) - elevation_deg(truth[k], CAMERA_X_AXIS) for k in frames]
+    g, i = [gt_row[k] for k in frames], [e_row[k] for k in frames]
+    height = ((e.root[i, 2] - e.camera_centres[i, 2]) - (gt.root[g, 2] - gt.camera_centres[g, 2])) * M_TO_MM
+    return {"index": np.array(frames), "window": np.array([est[k][1] for k in frames]),
+            "pitch_err": np.array(pitch), "roll_err": np.array(roll), "height_err": height}
+
+
+def summary(f: dict[str, np.ndarray]) -> dict[str, float]:
+    """Means of one run's (or one window's) tilt_frames."""
+    return {"frames": float(len(f["index"])), "pitch": float(f["pitch_err"].mean()),
+            "pitch_abs": float(np.abs(f["pitch_err"]).mean()), "roll_abs": float(np.abs(f["roll_err"]).mean()),
+            "height": float(np.nanmean(f["height_err"])), "height_abs": float(np.nanmean(np.abs(f["height_err"])))}
+
+
+COLUMNS = (("frames", "frames"), ("pitch", "pitch err deg"), ("pitch_abs", "|pitch err| deg"),
+           ("roll_abs", "|roll err| deg"), ("height", "pelvis-above-camera err mm"),
+           ("height_abs", "|pelvis-above-camera err| mm"))
+
+
+def per_window(f: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """summary() of each window's frames, keyed "window N"."""
+    out = {}
+    for w in sorted(set(f["window"].tolist())):
+        m = f["window"] == w
+        out[f"window {w}"] = summary({k: v[m] for k, v in f.items()})
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--root", required=True, help="dev_set.py folder (bags/ and runs/)")
+    ap.add_argument("--tags", required=True, help="comma-separated run tags (dev_set.py --tag)")
+    ap.add_argument("--variant", default="complete")
+    ap.add_argument("--windows", action="store_true", help="also one table per run, one row per window")
+    ap.add_argument("--out", default=None, help="also write the tables to this Markdown file")
+    a = ap.parse_args(argv)
+    root = Path(a.root)
+    lines = [f"`python bench/estimator/camera_tilt.py --root {a.root} --tags {a.tags} --variant {a.variant}"
+             + (" --windows" if a.windows else "") + "`", ""]
+    for tag in a.tags.split(","):
+        runs = sorted(Path(r) for r in glob.glob(str(root / "runs" / f"*.{a.variant}.{tag}")))
+        if not runs:
+            raise SystemExit(f"no runs *.{a.variant}.{tag} under {root / 'runs'}")
+        frames = {r.name.split(".")[0]: tilt_frames(root / "bags" / r.name.split(".")[0], r) for r in runs}
+        lines += [f"tag {tag}:", "", table({n: summary(f) for n, f in frames.items()}, COLUMNS, digits=2), ""]
+        if a.windows:
+            for name, f in frames.items():
+                lines += [f"{name} ({tag}), per window:", "", table(per_window(f), COLUMNS, digits=2), ""]
+    text = "\n".join(lines)
+    print(text)
+    if a.out:
+        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.out).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
