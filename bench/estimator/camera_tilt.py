@@ -22,14 +22,12 @@ run; md6, 12_02: +0.5 deg in windows 1-2, then +3.5 deg from window 3 on), again
 from __future__ import annotations
 
 import argparse
-import glob
 import math
 from pathlib import Path
 
 import numpy as np
 
-from error_split import ESTIMATE_TOPIC, _rotation, estimate_rank, table, true_camera_rotations
-from gm_detect.bag import BagReader
+from error_split import _rotation, emit, final_estimates, table, tagged_runs, true_camera_rotations
 from gm_eval.score import load_estimate, load_ground_truth
 
 M_TO_MM = 1000.0
@@ -46,15 +44,8 @@ def elevation_deg(R_wc: np.ndarray, axis: np.ndarray) -> float:
 
 
 def estimated_camera_rotations(run: Path) -> dict[int, tuple[np.ndarray, int]]:
-    """frame index -> (R_wc (3, 3), window id) of each frame's final estimate (``estimate_rank``)."""
-    best: dict[int, tuple] = {}
-    with BagReader(run) as r:
-        for arrival, (_, _, msg) in enumerate(r.messages([ESTIMATE_TOPIC])):
-            k = int(msg.frame_index)
-            key = estimate_rank(msg, arrival)
-            if k not in best or best[k][0] < key:
-                best[k] = (key, _rotation(msg.camera_pose.orientation), int(msg.window_id))
-    return {k: (R, w) for k, (_, R, w) in best.items()}
+    """frame index -> (R_wc (3, 3), window id) of each frame's final estimate."""
+    return final_estimates(run, lambda msg: (_rotation(msg.camera_pose.orientation), int(msg.window_id)))
 
 
 def tilt_frames(bag: Path, run: Path) -> dict[str, np.ndarray]:
@@ -107,19 +98,12 @@ def main(argv=None) -> int:
     lines = [f"`python bench/estimator/camera_tilt.py --root {a.root} --tags {a.tags} --variant {a.variant}"
              + (" --windows" if a.windows else "") + "`", ""]
     for tag in a.tags.split(","):
-        runs = sorted(Path(r) for r in glob.glob(str(root / "runs" / f"*.{a.variant}.{tag}")))
-        if not runs:
-            raise SystemExit(f"no runs *.{a.variant}.{tag} under {root / 'runs'}")
-        frames = {r.name.split(".")[0]: tilt_frames(root / "bags" / r.name.split(".")[0], r) for r in runs}
+        frames = {name: tilt_frames(bag, run) for name, (bag, run) in tagged_runs(root, a.variant, tag).items()}
         lines += [f"tag {tag}:", "", table({n: summary(f) for n, f in frames.items()}, COLUMNS, digits=2), ""]
         if a.windows:
             for name, f in frames.items():
                 lines += [f"{name} ({tag}), per window:", "", table(per_window(f), COLUMNS, digits=2), ""]
-    text = "\n".join(lines)
-    print(text)
-    if a.out:
-        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.out).write_text(text + "\n")
+    emit("\n".join(lines), a.out)
     return 0
 
 

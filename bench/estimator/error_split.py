@@ -21,6 +21,7 @@ import argparse
 import glob
 import math
 from pathlib import Path
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -62,21 +63,44 @@ def true_camera_rotations(bag: Path) -> dict[int, np.ndarray]:
     return {frame_of_stamp[s]: R for s, R in rotation.items() if s in frame_of_stamp}
 
 
-def heading_errors(bag: Path, run: Path) -> dict[int, float]:
-    """frame index -> estimated minus true optical-axis azimuth (deg, unwrapped, mean not removed)."""
-    truth = {k: _azimuth_deg(R) for k, R in true_camera_rotations(bag).items()}
+def final_estimates(run: Path, value: Callable) -> dict[int, object]:
+    """frame index -> ``value(msg)`` of that frame's final estimate in a recorded run (``estimate_rank``)."""
     best: dict[int, tuple] = {}
     with BagReader(run) as r:
         for arrival, (_, _, msg) in enumerate(r.messages([ESTIMATE_TOPIC])):
             k = int(msg.frame_index)
             key = estimate_rank(msg, arrival)
             if k not in best or best[k][0] < key:
-                best[k] = (key, _azimuth_deg(_rotation(msg.camera_pose.orientation)))
-    frames = sorted(set(truth) & set(best))
+                best[k] = (key, value(msg))
+    return {k: v for k, (_, v) in best.items()}
+
+
+def heading_errors(bag: Path, run: Path) -> dict[int, float]:
+    """frame index -> estimated minus true optical-axis azimuth (deg, unwrapped, mean not removed)."""
+    truth = {k: _azimuth_deg(R) for k, R in true_camera_rotations(bag).items()}
+    est = final_estimates(run, lambda msg: _azimuth_deg(_rotation(msg.camera_pose.orientation)))
+    frames = sorted(set(truth) & set(est))
     if not frames:
         return {}
-    d = np.unwrap(np.radians([best[k][1] - truth[k] for k in frames]))
+    d = np.unwrap(np.radians([est[k] - truth[k] for k in frames]))
     return dict(zip(frames, np.degrees(d)))
+
+
+def tagged_runs(root: Path, variant: str, tag: str) -> dict[str, tuple[Path, Path]]:
+    """The recorded runs of one ``dev_set.py`` tag: bag name -> (DIR/bags/NAME, DIR/runs/NAME.VARIANT.TAG).
+    Exits with a message when there is none."""
+    runs = sorted(Path(r) for r in glob.glob(str(root / "runs" / f"*.{variant}.{tag}")))
+    if not runs:
+        raise SystemExit(f"no runs *.{variant}.{tag} under {root / 'runs'}")
+    return {r.name.split(".")[0]: (root / "bags" / r.name.split(".")[0], r) for r in runs}
+
+
+def emit(text: str, out: Optional[str]) -> None:
+    """Print a report and, with ``out``, also write it to that Markdown file."""
+    print(text)
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(text + "\n")
 
 
 def run_row(bag: Path, run: Path) -> dict:
@@ -172,11 +196,8 @@ def main(argv=None) -> int:
     if not runs:
         raise SystemExit(f"no runs {root}/runs/*{suffix}")
     rows = {r.name.split(".")[0]: run_row(root / "bags" / r.name.split(".")[0], r) for r in runs}
-    text = f"`python bench/estimator/error_split.py --root {a.root} --tag {a.tag} --variant {a.variant}`\n\n" + table(rows)
-    print(text)
-    if a.out:
-        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.out).write_text(text + "\n")
+    emit(f"`python bench/estimator/error_split.py --root {a.root} --tag {a.tag} --variant {a.variant}`\n\n" + table(rows),
+         a.out)
     if a.plot:
         plot(rows, Path(a.plot))
         print(f"wrote {a.plot}")

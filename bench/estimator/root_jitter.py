@@ -17,13 +17,12 @@ acceleration, which motivated ``w_root_smooth``.
 from __future__ import annotations
 
 import argparse
-import glob
 from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import uniform_filter1d
 
-from error_split import run_row, table
+from error_split import emit, run_row, table, tagged_runs
 
 M_TO_MM = 1000.0
 DEFAULT_WINDOW_FRAMES = 15
@@ -68,16 +67,9 @@ def main(argv=None) -> int:
     root = Path(a.root)
     lines = [f"`python bench/estimator/root_jitter.py --root {a.root} --tags {a.tags} --window {a.window}`", ""]
     for tag in a.tags.split(","):
-        runs = sorted(Path(r) for r in glob.glob(str(root / "runs" / f"*.{a.variant}.{tag}")))
-        if not runs:
-            raise SystemExit(f"no runs *.{a.variant}.{tag} under {root / 'runs'}")
-        rows = {r.name.split(".")[0]: jitter_row(root / "bags" / r.name.split(".")[0], r, a.window) for r in runs}
+        rows = {name: jitter_row(bag, run, a.window) for name, (bag, run) in tagged_runs(root, a.variant, tag).items()}
         lines += [f"tag {tag}:", "", table(rows, COLUMNS), ""]
-    text = "\n".join(lines)
-    print(text)
-    if a.out:
-        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.out).write_text(text + "\n")
+    emit("\n".join(lines), a.out)
     return 0
 
 
