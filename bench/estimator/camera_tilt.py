@@ -17,7 +17,8 @@ No alignment is needed: both angles are against world z, which the estimate and 
 ``--windows`` adds one row per estimator window (the ``window_id`` of the estimates) for each run.
 
 Twenty-fourth session: on mocap_dev the worst bags were tilted by 2-4 deg (md14, 03_03: +2.5 deg over the whole
-run; md6, 12_02: +0.5 deg in windows 1-2, then +3.5 deg from window 3 on), against 0.3 deg on md1.
+run; md6, 12_02: +0.6 and +1.0 deg in windows 1-2, then +2.9 to +3.5 deg from window 3 on), against 0.3 deg on
+md1 (mean |pitch error|).
 """
 from __future__ import annotations
 

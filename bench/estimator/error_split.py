@@ -87,11 +87,12 @@ def heading_errors(bag: Path, run: Path) -> dict[int, float]:
 
 
 def tagged_runs(root: Path, variant: str, tag: str) -> dict[str, tuple[Path, Path]]:
-    """The recorded runs of one ``dev_set.py`` tag: bag name -> (DIR/bags/NAME, DIR/runs/NAME.VARIANT.TAG).
-    Exits with a message when there is none."""
-    runs = sorted(Path(r) for r in glob.glob(str(root / "runs" / f"*.{variant}.{tag}")))
+    """The recorded runs of one ``dev_set.py`` tag: bag name -> (DIR/bags/NAME, DIR/runs/NAME.VARIANT.TAG), or
+    DIR/runs/NAME.VARIANT for the empty tag (the defaults). Exits with a message when there is none."""
+    pattern = f"*.{variant}" + (f".{tag}" if tag else "")
+    runs = sorted(Path(r) for r in glob.glob(str(root / "runs" / pattern)))
     if not runs:
-        raise SystemExit(f"no runs *.{variant}.{tag} under {root / 'runs'}")
+        raise SystemExit(f"no runs {pattern} under {root / 'runs'}")
     return {r.name.split(".")[0]: (root / "bags" / r.name.split(".")[0], r) for r in runs}
 
 
@@ -187,15 +188,13 @@ def main(argv=None) -> int:
     ap.add_argument("--plot", default=None, help="write the per-run plots to this PNG")
     a = ap.parse_args(argv)
     root = Path(a.root)
-    suffix = f".{a.variant}" + (f".{a.tag}" if a.tag else "")
-    runs = sorted(glob.glob(str(root / "runs" / f"*{suffix}")))
-    runs = [Path(r) for r in runs if not r.endswith(".json")]
+    runs = tagged_runs(root, a.variant, a.tag)
     if a.bags:
         wanted = set(a.bags.split(","))
-        runs = [r for r in runs if r.name.split(".")[0] in wanted]
-    if not runs:
-        raise SystemExit(f"no runs {root}/runs/*{suffix}")
-    rows = {r.name.split(".")[0]: run_row(root / "bags" / r.name.split(".")[0], r) for r in runs}
+        runs = {name: paths for name, paths in runs.items() if name in wanted}
+        if not runs:
+            raise SystemExit(f"none of the bags {a.bags} has a run *.{a.variant}.{a.tag} under {root / 'runs'}")
+    rows = {name: run_row(bag, run) for name, (bag, run) in runs.items()}
     emit(f"`python bench/estimator/error_split.py --root {a.root} --tag {a.tag} --variant {a.variant}`\n\n" + table(rows),
          a.out)
     if a.plot:
