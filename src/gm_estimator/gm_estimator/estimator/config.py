@@ -19,6 +19,7 @@ STANCE_RULE_CHOICES = ("auto", "lower_foot", "hip_motion")
 STEP_PLANE_LABEL_CHOICES = ("cvae", "geometry", "both")
 MAX_UP_LEAN_DEG = 30.0  # up_lean_deg beyond this is not a posture but a mistake
 SUPPORT_KERNEL_CHOICES = ("geman_mcclure", "welsch")  # robust kernels of losses.support_plane_loss
+UPRIGHT_AXIS_CHOICES = ("trunk", "ankles_neck")  # body axes losses.upright_loss holds vertical
 GROUND_MEMORY_KERNEL_CHOICES = ("welsch", "quadratic")  # kernels of losses.ground_memory_loss
 GROUND_MEMORY_MOVES_CHOICES = ("feet", "root")  # what losses.ground_memory_loss's gradient moves
 
@@ -75,6 +76,8 @@ class EstimatorConfig:
     w_overlap: float = 10.0
     w_focal_prior: float = 0.05
     w_upright: float = 100.0
+    upright_axis: str = "trunk"
+    upright_lean_deg: float = 0.0
     w_guess: float = 10.0
     # 1.0 flattened real steps once the camera no longer sank (camera-level term); 0.3 -> 0 with the chained
     # odometry orientation (fifteenth session, dev d1-d10 with L_S off): obstacle 67.4 -> 46.5 mm, flat 41.2 -> 50.6 mm
@@ -152,6 +155,10 @@ class EstimatorConfig:
             raise ValueError(f"up_lean_deg {self.up_lean_deg} outside [-{MAX_UP_LEAN_DEG:g}, {MAX_UP_LEAN_DEG:g}]")
         if self.step_plane_labels not in STEP_PLANE_LABEL_CHOICES:
             raise ValueError(f"step_plane_labels {self.step_plane_labels!r}: one of {', '.join(STEP_PLANE_LABEL_CHOICES)}")
+        if not -MAX_UP_LEAN_DEG <= self.upright_lean_deg <= MAX_UP_LEAN_DEG:
+            raise ValueError(f"upright_lean_deg {self.upright_lean_deg} outside [-{MAX_UP_LEAN_DEG:g}, {MAX_UP_LEAN_DEG:g}]")
+        if self.upright_axis not in UPRIGHT_AXIS_CHOICES:
+            raise ValueError(f"upright_axis {self.upright_axis!r}: one of {', '.join(UPRIGHT_AXIS_CHOICES)}")
         if self.support_kernel not in SUPPORT_KERNEL_CHOICES:
             raise ValueError(f"support_kernel {self.support_kernel!r}: one of {', '.join(SUPPORT_KERNEL_CHOICES)}")
         if not self.ground_memory_s > 0:
@@ -236,7 +243,10 @@ DESCRIPTIONS: dict[str, str] = {
                      "centre of mass moves smoothly, where a root fitted to noisy keypoints jitters (0 = off)",
     "root_smooth_vertical_factor": "share of w_root_smooth on the pelvis' vertical acceleration (0-1; 0 leaves "
                                    "steps up and down to the prior)",
-    "w_upright": "weight of the mean trunk verticality (fixes the world tilt gauge)",
+    "w_upright": "weight of the mean verticality of a body axis (upright_axis; fixes the world tilt gauge)",
+    "upright_axis": "the body axis w_upright holds upright on average over a window: trunk (pelvis -> neck) or "
+                    "ankles_neck (the ankles' midpoint -> neck)",
+    "upright_lean_deg": "forward lean (deg) that w_upright gives the mean upright_axis (0 = vertical)",
     "w_focal_prior": "weight of odometry's self-calibrated focal (per squared std of log f), variants with odometry",
     "w_overlap": "weight of continuity with the previous window on overlapping frames, per m^2",
     "w_guess": "weight of the initial guess (IK fit) the first guess_iterations fit, per m^2",

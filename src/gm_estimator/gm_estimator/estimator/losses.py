@@ -5,6 +5,7 @@ window length. Units are stated per function; the weights in ``EstimatorConfig``
 """
 from __future__ import annotations
 
+import math
 from typing import Optional
 
 import numpy as np
@@ -13,13 +14,16 @@ import torch
 from ..body.contacts import C_FC, same_plane_streaks, step_plane_labels, step_plane_loss
 from ..body.topology import BLAZEPOSE_INDEX, FOOT_JOINTS, JOINT_INDEX
 from .camera import MIN_DEPTH_M, project, relative_motion, to_camera
-from .config import GROUND_MEMORY_KERNEL_CHOICES, GROUND_MEMORY_MOVES_CHOICES, SUPPORT_KERNEL_CHOICES
+from .config import (GROUND_MEMORY_KERNEL_CHOICES, GROUND_MEMORY_MOVES_CHOICES, SUPPORT_KERNEL_CHOICES,
+                     UPRIGHT_AXIS_CHOICES)
 
 L_HIP, R_HIP = BLAZEPOSE_INDEX["left_hip"], BLAZEPOSE_INDEX["right_hip"]
 NECK = JOINT_INDEX["neck"]
 PELVIS = JOINT_INDEX["pelvis"]
 CONTACT_SOFTNESS = 0.05
 """m/s: width of the soft step from contact to swing around c_fc in ``contact_weights``."""
+ANKLES = (JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"])
+HIPS = (JOINT_INDEX["left_hip"], JOINT_INDEX["right_hip"])
 
 
 def reprojection_loss(landmarks_w: torch.Tensor, R_wc: torch.Tensor, centre: torch.Tensor, focal_px: torch.Tensor,
@@ -299,14 +303,38 @@ def camera_speed_loss(centre: torch.Tensor) -> torch.Tensor:
     return (centre[1:] - centre[:-1]).square().sum(-1).mean()
 
 
-def upright_loss(joints: torch.Tensor) -> torch.Tensor:
-    """Gravity: averaged over the window, the trunk (pelvis -> neck) is vertical. Fixes the tilt gauge
-    that reprojection and the local pose leave free (tilting camera and body together changes neither),
-    which otherwise lets a flat walk drift up or down a slope. Squared horizontal part of the mean unit
-    trunk direction (dimensionless); per-frame lean is left free."""
-    trunk = joints[:, NECK] - joints[:, 0]
-    u = trunk / trunk.norm(dim=-1, keepdim=True).clamp(min=1e-6)
-    return u.mean(0)[:2].square().sum()
+def upright_loss(joints: torch.Tensor, axis: str = "trunk", lean_deg: float = 0.0) -> torch.Tensor:
+    """Gravity: averaged over the window, a body axis leans forward by ``lean_deg`` and not sideways. Fixes
+    the tilt gauge that reprojection and the local pose leave free (tilting camera and body together changes
+    neither), which otherwise lets a flat walk drift up or down a slope. Squared horizontal difference
+    between the mean unit axis and the unit vector ``lean_deg`` forward of vertical (dimensionless; forward:
+    the hips' facing direction averaged over the window); per-frame lean is left free. joints (T, 24, 3) m,
+    world z up.
+
+    ``axis`` (:data:`UPRIGHT_AXIS_CHOICES`):
+
+    * ``trunk``: pelvis -> neck. People lean their trunk by several degrees, and not all alike: over the
+      windows of the mocap_dev bags its true forward lean is +1.3 +- 5.2 deg (mean +- sd; 03_03, a walk over
+      obstacles, +6.5 to +16.6 deg), and the estimated camera's pitch error follows the difference
+      (twenty-fifth session).
+    * ``ankles_neck``: the ankles' midpoint -> neck, the whole body's line: +3.2 +- 1.5 deg on the same
+      windows, +1.2 +- 0.6 on the procedural dev bags (the trunk: +3.5 +- 0.0).
+    """
+    if axis == "trunk":
+        v = joints[:, NECK] - joints[:, PELVIS]
+    elif axis == "ankles_neck":
+        v = joints[:, NECK] - joints[:, list(ANKLES)].mean(1)
+    else:
+        raise ValueError(f"upright axis {axis!r}: one of {', '.join(UPRIGHT_AXIS_CHOICES)}")
+    u = v / v.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+    target = u.new_zeros(2)
+    if lean_deg != 0.0:
+        with torch.no_grad():  # the facing direction says where forward is; it is not what the term moves
+            left = (joints[:, HIPS[0]] - joints[:, HIPS[1]]).mean(0)[:2]
+            n = float(left.norm())
+            if n > 1e-9:
+                target = math.sin(math.radians(lean_deg)) * torch.stack([left[1], -left[0]]) / n  # left x up
+    return (u.mean(0)[:2] - target).square().sum()
 
 
 def overlap_loss(joints: torch.Tensor, centre: torch.Tensor, prev_joints: Optional[torch.Tensor],

@@ -49,7 +49,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from ..cvae.rollout import load_pretrained
 from ..diagnostics import Diagnostics
 from ..ros_runtime import declare, run_main
-from .config import (DESCRIPTIONS, GROUND_MEMORY_KERNEL_CHOICES, GROUND_MEMORY_MOVES_CHOICES, MAX_UP_LEAN_DEG, SCHEDULES, STANCE_RULE_CHOICES, STEP_PLANE_LABEL_CHOICES, VARIANTS,
+from .config import (DESCRIPTIONS, GROUND_MEMORY_KERNEL_CHOICES, GROUND_MEMORY_MOVES_CHOICES, MAX_UP_LEAN_DEG, SCHEDULES, STANCE_RULE_CHOICES, STEP_PLANE_LABEL_CHOICES, UPRIGHT_AXIS_CHOICES, VARIANTS,
                      EstimatorConfig)
 from .observations import FrameObservation
 from .pairing import FramePairer
@@ -64,6 +64,7 @@ PLANNED_MODES = ()
 _RANGES = {  # (low, high) for numeric parameters
     "window_frames": (4, 600), "stride_frames": (1, 599), "fps": (1.0, 240.0), "initial_vfov_deg": (1.0, 170.0),
     "up_lean_deg": (-MAX_UP_LEAN_DEG, MAX_UP_LEAN_DEG),
+    "upright_lean_deg": (-MAX_UP_LEAN_DEG, MAX_UP_LEAN_DEG),
     "iterations": (0, 10000), "refine_iterations": (0, 10000), "cold_start_factor": (1.0, 100.0),
     "max_refinements": (0, 100), "lr_decay_fraction": (0.0, 1.0), "lr_final_factor": (1e-3, 1.0),
     "cold_focal_wait_frames": (0, 600),
@@ -105,7 +106,8 @@ class EstimatorNode(Node):
                                  choices={"schedule": SCHEDULES, "stance_rule": STANCE_RULE_CHOICES,
                                           "step_plane_labels": STEP_PLANE_LABEL_CHOICES,
                                           "ground_memory_kernel": GROUND_MEMORY_KERNEL_CHOICES,
-                                          "ground_memory_moves": GROUND_MEMORY_MOVES_CHOICES}.get(f.name))
+                                          "ground_memory_moves": GROUND_MEMORY_MOVES_CHOICES,
+                                          "upright_axis": UPRIGHT_AXIS_CHOICES}.get(f.name))
         kw["camera_pose"] = tuple(float(v) for v in kw["camera_pose"])
         self.config = base.with_(**kw)
         EstimatorConfig.__post_init__(self.config)

@@ -388,7 +388,7 @@ class WindowOptimizer:
         if cfg.w_root_smooth > 0:
             terms["root_smooth"] = L.root_smoothness_loss(j, cfg.root_smooth_vertical_factor)
         terms["overlap"] = L.overlap_loss(j, s.centre, s.prev_joints, s.prev_centre)
-        terms["upright"] = L.upright_loss(j)
+        terms["upright"] = L.upright_loss(j, cfg.upright_axis, cfg.upright_lean_deg)
         if cfg.use_step_planes and cfg.w_step_plane > 0:
             terms["step_plane"] = L.step_plane_term(j, contact, r.step_plane_prob[0], cfg.step_plane_labels)
         if cfg.w_support > 0:
