@@ -180,6 +180,9 @@ def test_a_window_holds_its_planted_feet_to_the_remembered_ground(model):
 
 
 def test_sliding_windows_remember_the_emitted_ground_and_forget_it_on_a_cold_start(model):
+    """Every emitted frame's feet reach the memory, each warm window starts from the levels remembered so far,
+    and a cold window starts from none. (Whether 3 Adam steps leave enough planted feet at one height to make a
+    level is not the point here, so a level is also added by hand.)"""
     frames, deltas, _ = walk_scene(40, seed=1)
     cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=16, stride_frames=8, iterations=3,
                                       refine_iterations=1, cold_focal_wait_frames=0, w_ground_memory=1.0,
@@ -187,23 +190,32 @@ def test_sliding_windows_remember_the_emitted_ground_and_forget_it_on_a_cold_sta
     est = SlidingWindowEstimator(model, cfg, None, lambda f: None)
     for d in deltas:
         est.add_delta(d)
-    seen = []
-    real_initialise = est.optimizer.initialise
+    seen, remembered = [], []
+    real_initialise, real_remember = est.optimizer.initialise, est.ground_memory.remember
 
     def spy(obs, odo, prev, offset, ground_levels=None):
-        seen.append((prev is None, None if ground_levels is None else len(ground_levels)))
+        seen.append((prev is None, None if ground_levels is None else len(ground_levels),
+                     len(est.ground_memory.heights())))
         return real_initialise(obs, odo, prev, offset, ground_levels=ground_levels)
 
-    est.optimizer.initialise = spy
-    for f in frames:
+    def spy_remember(foot_z, contact):
+        remembered.append(foot_z.shape[0])
+        return real_remember(foot_z, contact)
+
+    est.optimizer.initialise, est.ground_memory.remember = spy, spy_remember
+    for f in frames[:24]:
         est.add_frame(f)
-    assert seen[0] == (True, 0)  # the first window has nothing to remember
-    assert not any(cold for cold, _ in seen[1:]), seen
-    assert seen[-1][1] >= 1, seen  # 8 emitted frames may hold too few planted feet for a level; 24 do not
+    assert seen[0] == (True, 0, 0)  # the first window has nothing to remember
+    assert remembered and all(n > 0 for n in remembered)
     est.ground_memory.remember(*_steps(30, 0.5))
+    for f in frames[24:]:
+        est.add_frame(f)
+    assert not any(cold for cold, _, _ in seen[1:]), seen
+    assert all(passed == held for _, passed, held in seen), seen  # each window gets the levels held at its start
+    assert seen[-1][1] >= 1, seen  # the level added by hand reached the later windows
     est.prev = None  # as after a window without a person: the next one is cold
     est._run_window(est._window_start(), cfg.window_frames)
-    assert seen[-1] == (True, 0)
+    assert seen[-1][:2] == (True, 0)
 
 
 def test_the_feet_are_assigned_to_levels_once_at_the_start_iteration(model):

@@ -76,8 +76,14 @@ class EstimatorConfig:
     w_overlap: float = 10.0
     w_focal_prior: float = 0.05
     w_upright: float = 100.0
-    upright_axis: str = "trunk"
-    upright_lean_deg: float = 0.0
+    # trunk, 0 -> ankles_neck, 2.5 (twenty-fifth session; 2.5 is near the 2.3 deg mean lean of that line over the
+    # windows of both development sets): people lean their trunk by -3 to +10 deg, and the term made the estimate's
+    # trunk vertical, the pose and the camera pitch taking the difference. Subject flat / obstacle mm (MPJPE):
+    # mocap m1-m14 31.8 / 130.4 -> 29.1 / 116.9 (32.8 / 44.3 -> 31.7 / 44.2); held-out h1-h10 44.6 / 51.9 ->
+    # 43.0 / 43.4 (26.6 / 29.8 -> 25.4 / 27.4); mocap_dev 36.8 / 68.0 -> 34.9 / 69.5 (37.3 / 38.8 -> 32.6 / 33.2);
+    # dev 28.8 / 44.0 -> 33.2 / 44.7 (27.6 / 26.6 -> 26.3 / 26.6)
+    upright_axis: str = "ankles_neck"
+    upright_lean_deg: float = 2.5
     w_guess: float = 10.0
     # 1.0 flattened real steps once the camera no longer sank (camera-level term); 0.3 -> 0 with the chained
     # odometry orientation (fifteenth session, dev d1-d10 with L_S off): obstacle 67.4 -> 46.5 mm, flat 41.2 -> 50.6 mm
