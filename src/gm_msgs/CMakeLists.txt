@@ -18,6 +18,7 @@ set(msg_files
   "msg/Terrain.msg"
   "msg/EvaluationReport.msg"
   "msg/FocalEstimate.msg"
+  "msg/GroundPlane.msg"
 )
 
 rosidl_generate_interfaces(${PROJECT_NAME}

@@ -1,4 +1,5 @@
-"""Node over real DDS: Images in -> CameraDelta out; BiasTarget in -> CameraDeltaArray (same window/iteration).
+"""Node over real DDS: Images in -> CameraDelta out (and a GroundPlane per delta); BiasTarget in -> CameraDeltaArray
+(same window/iteration).
 
 The node runs as a subprocess (`python -m gm_odometry.node`), with a ROS_DOMAIN_ID unique to this test process.
 """
@@ -15,7 +16,7 @@ os.environ["ROS_DOMAIN_ID"] = DOMAIN  # before rclpy.init, also inherited by the
 
 import rclpy  # noqa: E402
 from geometry_msgs.msg import Pose  # noqa: E402
-from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray  # noqa: E402
+from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray, GroundPlane  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import CompressedImage, Image  # noqa: E402
 
@@ -69,9 +70,10 @@ def ros():
 
 def test_node_round_trip(ros):
     node, proc = ros
-    deltas, arrays = [], []
+    deltas, arrays, grounds = [], [], []
     qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
     node.create_subscription(CameraDelta, DELTA_TOPIC, deltas.append, qos)
+    node.create_subscription(GroundPlane, "/odometry/ground_plane", grounds.append, qos)
     node.create_subscription(CameraDeltaArray, "/odometry/biased", arrays.append, 10)
     pub_img = node.create_publisher(Image, IMG_TOPIC, qos)
     pub_cmp = node.create_publisher(CompressedImage, "/test_odo/image/compressed", 10)
@@ -97,6 +99,10 @@ def test_node_round_trip(ros):
         R_gt, _ = delta_from_poses(poses[k - 1], poses[k])
         assert S.rotation_angle_deg(R, R_gt) < 0.3
         assert d.window_id == 0 and d.iteration == 0
+    # a camera that only turns shows no scene depth: every frame's GroundPlane says so instead of guessing
+    assert _spin_until(node, lambda: len(grounds) >= N_FRAMES - 1, 10.0), f"got {len(grounds)} ground planes"
+    assert sorted(g.frame_index_b for g in grounds) == list(range(1, N_FRAMES))
+    assert all(not g.valid and g.reason for g in grounds), [g.reason for g in grounds]
     bt = BiasTarget(window_id=7, iteration=2, bias_weight=40.0, focal_px=float(f),
                     frame_indices=list(range(N_FRAMES)))
     bt.header.frame_id = "world"

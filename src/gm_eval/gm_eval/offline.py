@@ -6,7 +6,7 @@ Reads the images of IN (/camera/image/compressed) and the detections recorded in
 with /detections/keypoints2d and /detections/pose3d; the detectors themselves stay nodes), runs
 ``VisualOdometry`` (unbiased pass per frame, biased re-runs on request, the estimator's focal adopted
 as the odometry node does) and ``SlidingWindowEstimator`` in one process, and writes the estimates as
-/estimator/global (gm_msgs/GlobalEstimate) plus /odometry/delta into OUT, so gm-score and gm-report
+/estimator/global (gm_msgs/GlobalEstimate) plus /odometry/delta and /odometry/ground_plane into OUT, so gm-score and gm-report
 read it like a gm-run output. A recorded bag is there as a whole, so first one odometry pass over all of it
 self-calibrates the focal length that every window starts from (``--causal-focal``: the live order
 instead). Deterministic for given inputs (no message timing involved), which is
@@ -196,6 +196,8 @@ def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | Non
             d, fe = odo.process(k, stamp_ns, decode_compressed(msg))
             if d is not None:
                 est.add_delta(_core_delta(d))
+                if d.ground is not None and d.ground.valid:
+                    est.add_ground_up(d.frame_index_b, d.ground.up, d.focal_px)
             # the whole bag's estimate rests on at least the pairs of any partial one
             if fe is not None and ahead is None and usable_focal(fe):
                 est.set_focal_prior(fe.focal_px, fe.rel_std, fe.pairs_used)
@@ -211,7 +213,7 @@ def write_estimates(path: str, estimates, deltas, variant: str, detector: str) -
     from rclpy.serialization import serialize_message
 
     from gm_estimator.estimator.ros_messages import global_estimate_msg
-    from gm_odometry.node import delta_to_msg
+    from gm_odometry.node import delta_to_msg, ground_plane_msg
 
     with BagWriter(path) as w:
         w.add_topic("/estimator/global", "gm_msgs/msg/GlobalEstimate")
@@ -223,6 +225,12 @@ def write_estimates(path: str, estimates, deltas, variant: str, detector: str) -
             for d in deltas:
                 w.write_raw("/odometry/delta", "gm_msgs/msg/CameraDelta", serialize_message(delta_to_msg(d, "camera")),
                             int(d.stamp_b))
+            grounds = [d for d in deltas if d.ground is not None]
+            if grounds:
+                w.add_topic("/odometry/ground_plane", "gm_msgs/msg/GroundPlane")
+                for d in grounds:
+                    w.write_raw("/odometry/ground_plane", "gm_msgs/msg/GroundPlane",
+                                serialize_message(ground_plane_msg(d, "camera")), int(d.stamp_b))
 
 
 def _config(variant: str, sets) -> EstimatorConfig:

@@ -125,6 +125,7 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
         recorded.update(ESTIMATOR_TOPICS)
     if uses_odometry:
         recorded["/odometry/focal"] = "gm_msgs/msg/FocalEstimate"
+        recorded["/odometry/ground_plane"] = "gm_msgs/msg/GroundPlane"
     if not uses_odometry:
         recorded.pop(ODOMETRY_TOPIC)
         recorded.pop("/odometry/biased", None)

@@ -4,6 +4,8 @@ Topics (parameters):
   image_topic (sensor_msgs/Image, default /camera/image; rgb8, bgr8, rgba8, bgra8, mono8, mono16)
   compressed_topic (sensor_msgs/CompressedImage jpeg/png, default /camera/image/compressed; '' disables)
   delta_topic (gm_msgs/CameraDelta, default /odometry/delta): one per frame after the first
+  ground_topic (gm_msgs/GroundPlane, default /odometry/ground_plane; '' disables): the ground's up in each frame's
+    camera from the wide pair's scene points (ground_plane.py), one per delta, valid or with the reason it is not
   bias_topic (gm_msgs/BiasTarget, default /estimator/bias_target) -> biased_topic (gm_msgs/CameraDeltaArray,
     default /odometry/biased) with the same window_id and iteration.
 Frame index: ``frame_index_source`` = "count" (default: arrival order 0, 1, 2, ... over both image topics),
@@ -34,7 +36,7 @@ from gm_estimator.diagnostics import Diagnostics
 from gm_estimator.geometry import matrix_to_quat, pose_to_matrix
 from gm_estimator.ros_runtime import declare_downstream_wait, subscribe_when_heard
 from gm_estimator.stamps import ns_from_stamp
-from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray, FocalEstimate
+from gm_msgs.msg import BiasTarget, CameraDelta, CameraDeltaArray, FocalEstimate, GroundPlane
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -89,6 +91,22 @@ def delta_to_msg(d: Delta, frame_id: str) -> CameraDelta:
     fin = lambda v: float(v) if np.isfinite(v) else 0.0  # noqa: E731  (NaN is not useful in a message)
     m.median_shift_px, m.score, m.focal_px = fin(d.median_shift_px), fin(d.score), fin(d.focal_px)
     m.window_id, m.iteration, m.bias_weight = int(d.window_id), int(d.iteration), float(d.bias_weight)
+    return m
+
+
+def ground_plane_msg(d: Delta, frame_id: str) -> GroundPlane:
+    """The core Delta's ground (ground_plane.GroundPlane) -> gm_msgs/GroundPlane, stamped with frame b."""
+    g = d.ground
+    m = GroundPlane()
+    m.header.frame_id = frame_id
+    if isinstance(d.stamp_b, Time):
+        m.header.stamp = d.stamp_b
+    m.frame_index_a, m.frame_index_b = int(g.frame_index_a), int(g.frame_index_b)
+    m.valid, m.reason = bool(g.valid), g.reason
+    m.up.x, m.up.y, m.up.z = (float(v) for v in g.up)
+    m.parallax_deg = float(g.parallax_deg) if np.isfinite(g.parallax_deg) else 0.0
+    m.num_points, m.num_inliers = int(g.num_points), int(g.num_inliers)
+    m.focal_px = float(d.focal_px) if np.isfinite(d.focal_px) else 0.0
     return m
 
 
@@ -148,6 +166,8 @@ class OdometryNode(Node):
                                         "posed; off with known_intrinsics)"))
         dp("focal_span", 8, _int(2, 100, "frames between the frames of a self-calibration pair"))
         dp("focal_topic", "/odometry/focal", _str("gm_msgs/FocalEstimate output"))
+        dp("ground_topic", "/odometry/ground_plane", _str("gm_msgs/GroundPlane output: the ground's up in each "
+                                                           "frame's camera from the scene ('' = off)"))
         dp("cache_pairs", 300, _int(2, 100000, "match records kept for biased re-runs (LRU)"))
         dp("rotation_span", DEFAULT_ROTATION_SPAN, _int(1, 100, "a delta's rotation also comes from the pair of "
                                                           "frames this many frames apart (more parallax: no "
@@ -202,6 +222,7 @@ class OdometryNode(Node):
         self.pub_delta = self.create_publisher(CameraDelta, topics["delta_topic"], 50)
         self.pub_biased = self.create_publisher(CameraDeltaArray, topics["biased_topic"], 10)
         self.pub_focal = self.create_publisher(FocalEstimate, g("focal_topic"), 10)
+        self.pub_ground = self.create_publisher(GroundPlane, g("ground_topic"), 50) if g("ground_topic") else None
         self.focal_tracker = None
         if g("self_calibrate") and not g("known_intrinsics"):
             self.focal_tracker = FocalTracker(self.vo, span=g("focal_span"))
@@ -271,6 +292,9 @@ class OdometryNode(Node):
         if d is not None:
             self.pub_delta.publish(delta_to_msg(d, self._frame_id))
             self.diag.tick("deltas_out")
+            if self.pub_ground is not None and d.ground is not None:
+                self.pub_ground.publish(ground_plane_msg(d, self._frame_id))
+                self.diag.count("ground_planes_valid" if d.ground.valid else "ground_planes_invalid")
         if self.focal_tracker is not None:
             fe = self.focal_tracker.after_frame(idx)
             if fe is not None:

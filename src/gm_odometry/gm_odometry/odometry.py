@@ -21,6 +21,7 @@ import numpy as np
 
 from .biased_ransac import MODEL_F, MODEL_H, PoseTarget, RansacParams, RansacResult, pose_distance, run_ransac
 from .eight_point import intrinsics
+from .ground_plane import GroundPlane, GroundPlaneParams, ground_plane_from_pair
 from .features import DEFAULT_CACHE_PAIRS, FeatureExtractor, FeatureParams, Features, LRUCache, Matches
 from .model_selection import (MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY, MODEL_NAMES, MODEL_NONE, MODEL_STATIC,
                               PairClassification, SelectionParams, classify_pair, model_seed)
@@ -90,6 +91,9 @@ class Delta:
     d_rep: float = float("nan")
     d_cvae: float = float("nan")
     rotation_span: int = 1
+    #: the ground's up in camera b from the wide pair's scene points (ground_plane.py); not part of CameraDelta
+    #: (the odometry node publishes it as gm_msgs/GroundPlane). None where no pair was tried.
+    ground: Optional[GroundPlane] = None
 
     @property
     def model_name(self) -> str:
@@ -119,6 +123,7 @@ class OdometryParams:
     max_disagreement_deg: float = DEFAULT_MAX_DISAGREEMENT_DEG
     wide_weight: float = DEFAULT_WIDE_WEIGHT
     wide_model: str = DEFAULT_WIDE_MODEL
+    ground_plane: GroundPlaneParams = field(default_factory=GroundPlaneParams)
 
     def __post_init__(self):
         if not 1 <= int(self.rotation_span) < int(self.cache_frames):
@@ -230,11 +235,17 @@ class VisualOdometry:
         t2 = time.perf_counter()
         span = self.params.rotation_span
         partner = self._recent[-span] if len(self._recent) >= span else self._recent[0]
-        R_wide = None
+        R_wide, wide = None, None
         if span > 1 and partner != prev:
             wide = self._wide_record(partner, frame_index)
             R_wide = _rotation_of(*self._wide_rotation(wide.cls)) if wide is not None else None
         self.last_timing["wide"] = time.perf_counter() - t2
+        t3 = time.perf_counter()
+        if wide is not None:
+            delta.ground = self._ground_plane(partner, frame_index, wide)
+        else:
+            delta.ground = self._ground_plane(prev, frame_index, rec)
+        self.last_timing["ground"] = time.perf_counter() - t3
         A = self._orient(delta, self._orientation.get(prev), self._orientation.get(partner), R_wide,
                          len(self._recent) - self._recent.index(partner))
         self._orientation.put(frame_index, A)
@@ -256,6 +267,18 @@ class VisualOdometry:
         rec = _PairRecord(m, cls, fa[1], fb[1])
         self._wide_pairs.put((a, b), rec)
         return rec
+
+    def _ground_plane(self, a: int, b: int, rec: _PairRecord) -> GroundPlane:
+        """The ground's up in camera b from the scene points of pair (a, b): the inliers of its unbiased F,
+        decomposed with the current focal (ground_plane.py). The F is used whatever model the selection chose: a
+        camera that moves over a textured floor is often a homography pair, and its F still has the parallax."""
+        f = rec.cls.fundamental
+        if f is None or f.t is None or f.n_inliers < self.params.selection.min_inliers:
+            why = rec.cls.reason if f is None else f"too few F inliers ({f.n_inliers})"
+            return GroundPlane(a, b, False, f"no fundamental matrix: {why}")
+        m = rec.matches
+        return ground_plane_from_pair(a, b, m.pts_a[f.inliers], m.pts_b[f.inliers], self._C(), f.R, f.t,
+                                      self.params.ground_plane, _pair_seed(a, b))
 
     def _wide_rotation(self, cls: PairClassification) -> tuple[int, Optional[RansacResult]]:
         """The model whose rotation a wide pair contributes and its unbiased RANSAC: the selected one, or its F

@@ -22,6 +22,7 @@ SUPPORT_KERNEL_CHOICES = ("geman_mcclure", "welsch")  # robust kernels of losses
 UPRIGHT_AXIS_CHOICES = ("trunk", "ankles_neck")  # body axes losses.upright_loss holds vertical
 GROUND_MEMORY_KERNEL_CHOICES = ("welsch", "quadratic")  # kernels of losses.ground_memory_loss
 GROUND_MEMORY_MOVES_CHOICES = ("feet", "root")  # what losses.ground_memory_loss's gradient moves
+GROUND_PLANE_AXES_CHOICES = ("tilt", "roll")  # what losses.ground_plane_loss holds of the camera's tilt
 
 
 @dataclass
@@ -93,6 +94,12 @@ class EstimatorConfig:
     # step the subject climbs is not absorbed by a pitching camera (dev d5, with w_support 0 and L_S off: pelvis
     # height error on the box -174 -> -37 mm)
     w_odometry_orientation: float = 1000.0
+    # off (twenty-sixth session): odometry's ground plane sets the window's tilt from the scene, but the plane's
+    # tilt follows odometry's focal error (m6, 9 % short: floor -2.2 deg; -0.9 after ground_up_at_focal) and the flat
+    # walks lost; see the README, "A tilt gauge from the scene", for the numbers
+    w_ground_plane: float = 0.0
+    ground_plane_robust: float = 0.05
+    ground_plane_axes: str = "tilt"
     w_rotation_only_camera: float = 0.0
     rotation_only_min_fraction: float = 0.95
     w_camera_level: float = 100.0  # dev d1-d10 (with w_support 0.3): subject 81.1 -> 75.6 mm, camera 49.4 -> 42.8
@@ -173,6 +180,10 @@ class EstimatorConfig:
             raise ValueError(f"ground_memory_start_iteration must be >= 0, got {self.ground_memory_start_iteration}")
         if not self.ground_memory_robust_m > 0:
             raise ValueError(f"ground_memory_robust_m must be > 0, got {self.ground_memory_robust_m}")
+        if self.ground_plane_axes not in GROUND_PLANE_AXES_CHOICES:
+            raise ValueError(f"ground_plane_axes {self.ground_plane_axes!r}: one of {', '.join(GROUND_PLANE_AXES_CHOICES)}")
+        if not self.ground_plane_robust > 0:
+            raise ValueError(f"ground_plane_robust must be > 0, got {self.ground_plane_robust}")
         if self.ground_memory_moves not in GROUND_MEMORY_MOVES_CHOICES:
             raise ValueError(f"ground_memory_moves {self.ground_memory_moves!r}: one of "
                              f"{', '.join(GROUND_MEMORY_MOVES_CHOICES)}")
@@ -267,6 +278,15 @@ DESCRIPTIONS: dict[str, str] = {
     "w_odometry_orientation": "weight of the camera's orientation relative to the window's first frame against "
                               "odometry's chained rotations, per squared Frobenius norm, in every pass (the "
                               "per-pair bias leaves slow pitch drift nearly free; variants with odometry); 0 = off",
+    "w_ground_plane": "weight of the window's mean camera tilt against the ground plane odometry triangulates from "
+                      "the scene (gm_msgs/GroundPlane: the up of the dominant level plane in each camera, at the "
+                      "estimate's focal), per squared radian; variants with odometry; 0 = off (the default: the "
+                      "posture prior alone sets the tilt)",
+    "ground_plane_robust": "Geman-McClure scale of a frame's distance between the scene's up (turned into the "
+                           "world by the estimated camera) and the vertical, about radians: frames well beyond it "
+                           "hardly count in the window's mean",
+    "ground_plane_axes": "what the ground-plane term holds: tilt (pitch and roll) or roll (only the sideways "
+                         "tilt, which a wrong focal does not move; the pitch is left to w_upright)",
     "w_static_camera": "weight of the camera staying put over pairs odometry found static, per m^2 (variants with odometry)",
     "support_lag_frames": "lag of the support-height and camera-height differences, frames (about one step at 30 Hz)",
     "support_robust_m": "robust scale of the support-height difference, m (steps well above it cost a bounded "

@@ -14,8 +14,8 @@ import torch
 from ..body.contacts import C_FC, same_plane_streaks, step_plane_labels, step_plane_loss
 from ..body.topology import BLAZEPOSE_INDEX, FOOT_JOINTS, JOINT_INDEX
 from .camera import MIN_DEPTH_M, project, relative_motion, to_camera
-from .config import (GROUND_MEMORY_KERNEL_CHOICES, GROUND_MEMORY_MOVES_CHOICES, SUPPORT_KERNEL_CHOICES,
-                     UPRIGHT_AXIS_CHOICES)
+from .config import (GROUND_MEMORY_KERNEL_CHOICES, GROUND_MEMORY_MOVES_CHOICES, GROUND_PLANE_AXES_CHOICES,
+                     SUPPORT_KERNEL_CHOICES, UPRIGHT_AXIS_CHOICES)
 
 L_HIP, R_HIP = BLAZEPOSE_INDEX["left_hip"], BLAZEPOSE_INDEX["right_hip"]
 NECK = JOINT_INDEX["neck"]
@@ -276,6 +276,54 @@ def odometry_orientation_loss(R_wc: torch.Tensor, reference: torch.Tensor, chain
         return R_wc.new_zeros(())
     R_rel = R_wc.transpose(-1, -2) @ R_wc[reference]
     return ((R_rel - chained).square().sum((-1, -2)) * m).sum() / m.sum()
+
+
+def ground_up_at_focal(up: torch.Tensor, formed_px: torch.Tensor, focal_px: torch.Tensor) -> torch.Tensor:
+    """Odometry's ground ups (T, 3), formed with focal lengths formed_px (T,) px (0 = unknown: left as they are),
+    as they would be at the estimate's focal_px (scalar px), to first order: rays (u/f, v/f, 1) formed with f_o
+    instead of f stretch the scene by f/f_o across the view, which turns a plane's normal (n_x, n_y, n_z) into
+    (n_x, n_y, n_z f/f_o) up to scale; this undoes it. A 9 % short focal (m6 of the mocap bags, 436 against 480 px)
+    tilted the floor by -2.2 deg on average, -0.9 deg after this (-0.2 deg formed at the true focal)."""
+    ratio = torch.where(formed_px > 0, formed_px / focal_px, torch.ones_like(formed_px))
+    u = up * torch.stack([torch.ones_like(ratio), torch.ones_like(ratio), ratio], -1)
+    return u / u.norm(dim=-1, keepdim=True).clamp(min=1e-9)
+
+
+def ground_plane_loss(R_wc: torch.Tensor, up: torch.Tensor, valid: torch.Tensor, robust: float,
+                      axes: str = "tilt") -> torch.Tensor:
+    """The window's camera tilt against odometry's ground plane: odometry's up of the scene's dominant level
+    plane in each valid camera k (gm_odometry.ground_plane), turned into the world by the estimated camera,
+    w_k = R_wc[k] up_k, is vertical when the estimate's pitch and roll are right. The term is the squared
+    horizontal part of the robust mean of the w_k (dimensionless, about the squared tilt in radians; 0 without
+    valid frames).
+
+    Only the window's mean tilt is held: each frame's measurement is noisy (about 1 deg), and odometry's
+    rotations already fix the camera's turning within the window, so a per-frame pull would shake the camera
+    and with it the person's world position. The mean is weighted by Geman-McClure weights of each frame's
+    own residual |w_k - e_z| at scale ``robust`` (held constant within a step), which bounds what a wrong
+    plane (a ramp, a large box side within the cone) can do. The image of the person does not fix this gauge
+    (tilting camera and body together changes no observation); the scene does, where the camera moves enough
+    to triangulate it. R_wc (T, 3, 3); up (T, 3) unit, optical frames; valid (T,) bool.
+
+    ``axes`` (:data:`GROUND_PLANE_AXES_CHOICES`): ``tilt`` holds both pitch and roll; ``roll`` only the part along
+    the cameras' mean horizontal right axis. A wrong focal steepens or flattens the triangulated floor, which
+    moves its pitch but not its roll (ground_up_at_focal), so ``roll`` leaves the pitch to the posture prior."""
+    if axes not in GROUND_PLANE_AXES_CHOICES:
+        raise ValueError(f"ground-plane axes {axes!r}: one of {', '.join(GROUND_PLANE_AXES_CHOICES)}")
+    m = valid.float()
+    if m.sum() == 0:
+        return R_wc.new_zeros(())
+    w = (R_wc @ up.unsqueeze(-1)).squeeze(-1)  # (T, 3) the measured up in the estimate's world
+    with torch.no_grad():
+        r2 = (w - w.new_tensor([0.0, 0.0, 1.0])).square().sum(-1)
+        weight = m / (1.0 + r2 / (robust * robust)).square()
+    mean = (w * weight[:, None]).sum(0) / weight.sum().clamp(min=1e-12)
+    if axes == "roll":
+        with torch.no_grad():
+            right = (R_wc[:, :2, 0] * m[:, None]).sum(0)
+            right = right / right.norm().clamp(min=1e-9)
+        return (mean[:2] * right).sum().square()
+    return mean[:2].square().sum()
 
 
 def static_camera_loss(R_wc: torch.Tensor, centre: torch.Tensor, static: torch.Tensor) -> torch.Tensor:

@@ -3,7 +3,8 @@
 Topics (parameters):
   keypoints_topic (gm_msgs/Keypoints2D, /detections/keypoints2d), pose_topic (gm_msgs/LocalPose3D,
   /detections/pose3d), delta_topic (gm_msgs/CameraDelta, /odometry/delta: the unbiased stream),
-  biased_topic (gm_msgs/CameraDeltaArray, /odometry/biased) in;
+  biased_topic (gm_msgs/CameraDeltaArray, /odometry/biased), ground_topic (gm_msgs/GroundPlane,
+  /odometry/ground_plane: the scene's up in each camera, for the ground-plane tilt term) in;
   global_topic (gm_msgs/GlobalEstimate, /estimator/global, one final message per frame),
   bias_topic (gm_msgs/BiasTarget, /estimator/bias_target), markers_topic (visualization_msgs/MarkerArray,
   /estimator/markers; '' disables) out.
@@ -41,7 +42,7 @@ from dataclasses import fields
 
 import numpy as np
 import torch
-from gm_msgs.msg import (BiasTarget, CameraDelta, CameraDeltaArray, FocalEstimate, GlobalEstimate, Keypoints2D,
+from gm_msgs.msg import (BiasTarget, CameraDelta, CameraDeltaArray, FocalEstimate, GlobalEstimate, GroundPlane, Keypoints2D,
                          LocalPose3D)
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -49,12 +50,13 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from ..cvae.rollout import load_pretrained
 from ..diagnostics import Diagnostics
 from ..ros_runtime import declare, run_main
-from .config import (DESCRIPTIONS, GROUND_MEMORY_KERNEL_CHOICES, GROUND_MEMORY_MOVES_CHOICES, MAX_UP_LEAN_DEG, SCHEDULES, STANCE_RULE_CHOICES, STEP_PLANE_LABEL_CHOICES, UPRIGHT_AXIS_CHOICES, VARIANTS,
+from .config import (DESCRIPTIONS, GROUND_MEMORY_KERNEL_CHOICES, GROUND_MEMORY_MOVES_CHOICES, GROUND_PLANE_AXES_CHOICES,
+                     MAX_UP_LEAN_DEG, SCHEDULES, STANCE_RULE_CHOICES, STEP_PLANE_LABEL_CHOICES, UPRIGHT_AXIS_CHOICES, VARIANTS,
                      EstimatorConfig)
 from .observations import FrameObservation
 from .pairing import FramePairer
-from .ros_messages import (bias_target_msg, checked_frame, delta_from_msg, global_estimate_msg, markers_msg,
-                           stamp_ns)
+from .ros_messages import (bias_target_msg, checked_frame, delta_from_msg, global_estimate_msg, ground_up_from_msg,
+                           markers_msg, stamp_ns)
 from .sliding import FOCAL_PRIOR_MIN_PAIRS, focal_usable_as_prior
 from .sliding import BiasRequest, FrameEstimate, SlidingWindowEstimator, WindowReport
 from .static_node import STATIC_MODES, StaticModeRunner
@@ -69,7 +71,7 @@ _RANGES = {  # (low, high) for numeric parameters
     "max_refinements": (0, 100), "lr_decay_fraction": (0.0, 1.0), "lr_final_factor": (1e-3, 1.0),
     "cold_focal_wait_frames": (0, 600),
     "odometry_timeout_s": (0.0, 600.0),
-    "ground_memory_s": (0.1, 3600.0), "ground_memory_robust_m": (0.001, 1.0),
+    "ground_memory_s": (0.1, 3600.0), "ground_plane_robust": (1e-3, 1.0), "ground_memory_robust_m": (0.001, 1.0),
     "ground_memory_start_iteration": (0, 10000), "root_smooth_vertical_factor": (0.0, 1.0),
 }
 QUEUE_DEPTH = 200
@@ -107,6 +109,7 @@ class EstimatorNode(Node):
                                           "step_plane_labels": STEP_PLANE_LABEL_CHOICES,
                                           "ground_memory_kernel": GROUND_MEMORY_KERNEL_CHOICES,
                                           "ground_memory_moves": GROUND_MEMORY_MOVES_CHOICES,
+                                          "ground_plane_axes": GROUND_PLANE_AXES_CHOICES,
                                           "upright_axis": UPRIGHT_AXIS_CHOICES}.get(f.name))
         kw["camera_pose"] = tuple(float(v) for v in kw["camera_pose"])
         self.config = base.with_(**kw)
@@ -146,6 +149,8 @@ class EstimatorNode(Node):
             ("pose_topic", "/detections/pose3d", "gm_msgs/LocalPose3D input"),
             ("delta_topic", "/odometry/delta", "gm_msgs/CameraDelta input (unbiased odometry)"),
             ("biased_topic", "/odometry/biased", "gm_msgs/CameraDeltaArray input (biased re-runs)"),
+            ("ground_topic", "/odometry/ground_plane", "gm_msgs/GroundPlane input (the scene's up per camera; "
+             "'' = not used)"),
             ("global_topic", "/estimator/global", "gm_msgs/GlobalEstimate output"),
             ("bias_topic", "/estimator/bias_target", "gm_msgs/BiasTarget output"),
             ("markers_topic", "/estimator/markers", "visualization_msgs/MarkerArray output ('' disables)"))}
@@ -173,6 +178,8 @@ class EstimatorNode(Node):
         self.create_subscription(FocalEstimate, focal_topic, self._on_focal, 10)
         self.sub_delta = self.create_subscription(CameraDelta, topics["delta_topic"], self._on_delta, qos)
         self.create_subscription(CameraDeltaArray, topics["biased_topic"], self._on_biased, 10)
+        if topics["ground_topic"]:
+            self.create_subscription(GroundPlane, topics["ground_topic"], self._on_ground, qos)
         self.pairer = FramePairer()
         self.detector = ""
         self.work: "queue.Queue" = queue.Queue()
@@ -268,6 +275,11 @@ class EstimatorNode(Node):
                 self.rotations.pop(min(self.rotations))
         self.work.put(("delta", d))
 
+    def _on_ground(self, msg):
+        up = ground_up_from_msg(msg)
+        if up is not None:
+            self.work.put(("ground", (int(msg.frame_index_b), up, float(msg.focal_px))))
+
     def _on_biased(self, msg):
         with self.answer_cv:
             self.answers[(int(msg.window_id), int(msg.iteration))] = [delta_from_msg(d) for d in msg.deltas]
@@ -358,6 +370,8 @@ class EstimatorNode(Node):
                 elif kind == "delta":
                     self.newest_delta_b = max(self.newest_delta_b, int(item.frame_b))
                     self._guarded(lambda: self.estimator.add_delta(item))
+                elif kind == "ground":
+                    self._guarded(lambda: self.estimator.add_ground_up(*item))
                 elif kind == "finish":
                     self._guarded(lambda: [self._add(f) for f, _ in held])
                     held.clear()

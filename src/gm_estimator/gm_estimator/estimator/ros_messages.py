@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import array
+from typing import Optional
 
 import numpy as np
 
@@ -67,6 +68,14 @@ def delta_from_msg(m) -> OdometryDelta:
     ok = bool(m.valid) and np.isfinite(R).all() and np.isfinite(t).all()
     return OdometryDelta(int(m.frame_index_a), int(m.frame_index_b), R if ok else np.eye(3), t if ok else np.zeros(3),
                          ok, ok and bool(m.translation_known), int(m.model))
+
+
+def ground_up_from_msg(m) -> Optional[np.ndarray]:
+    """gm_msgs/GroundPlane -> its up (3,) unit vector in frame b's camera, or None when it is not valid, not
+    finite or not a direction."""
+    u = np.array([m.up.x, m.up.y, m.up.z], dtype=np.float64)
+    n = float(np.linalg.norm(u)) if np.isfinite(u).all() else 0.0
+    return u / n if bool(m.valid) and n > 1e-6 else None
 
 
 def _pose(msg_pose, R, t) -> None:

@@ -150,6 +150,8 @@ class SlidingWindowEstimator:
         self.on_window = on_window or (lambda r: None)
         self.frames: list[FrameObservation] = []
         self.deltas: dict[tuple[int, int], OdometryDelta] = {}
+        # frame index -> (the ground's up in that camera (3,), focal px odometry formed it with; 0 = unknown)
+        self.ground_ups: dict[int, tuple[np.ndarray, float]] = {}
         self.prev: Optional[WindowResult] = None
         self.prev_start = 0         # index into self.frames of prev's frame 0 (after trimming)
         self.prev_meta = (0, False)  # refinement iteration and converged flag of prev
@@ -205,6 +207,15 @@ class SlidingWindowEstimator:
         """Unbiased odometry delta (iteration 0) for a frame pair."""
         self.deltas[(int(delta.frame_a), int(delta.frame_b))] = delta
 
+    def add_ground_up(self, frame_index: int, up, focal_px: float = 0.0) -> None:
+        """Odometry's measurement of the ground's up in one frame's camera: (3,) unit, optical frame
+        (gm_msgs/GroundPlane), formed with focal_px (0 = unknown). Non-finite or zero vectors are ignored."""
+        u = np.asarray(up, dtype=np.float64).reshape(3)
+        n = float(np.linalg.norm(u))
+        f = float(focal_px) if np.isfinite(focal_px) and focal_px > 0 else 0.0
+        if np.isfinite(u).all() and n > 0:
+            self.ground_ups[int(frame_index)] = (u / n, f)
+
     def finish(self) -> None:
         """Optimise what is left (a shorter last window) and emit every remaining frame as final."""
         start = self._window_start()
@@ -220,6 +231,7 @@ class SlidingWindowEstimator:
             self._emit_range(self.pending_from, len(self.frames), None, start)
         self.frames.clear()
         self.deltas.clear()
+        self.ground_ups.clear()
         self.prev = None
         self.pending_from = self.prev_start = 0
 
@@ -232,6 +244,7 @@ class SlidingWindowEstimator:
         self._emit_range(self.pending_from, len(self.frames), None, self.pending_from)
         self.frames.clear()
         self.deltas.clear()
+        self.ground_ups.clear()
         self.pending_from = self.prev_start = 0
 
     # ------------------------------------------------------------------ internals
@@ -243,7 +256,7 @@ class SlidingWindowEstimator:
     def _odometry(self, obs: WindowObservations) -> Optional[WindowOdometry]:
         if not self.config.use_odometry:
             return None
-        return WindowOdometry.from_deltas(obs.frame_indices, list(self.deltas.values()))
+        return WindowOdometry.from_deltas(obs.frame_indices, list(self.deltas.values()), self.ground_ups)
 
     def _run_window(self, start: int, length: int, last: bool = False) -> None:
         cfg = self.config
@@ -288,7 +301,7 @@ class SlidingWindowEstimator:
                         log.warning("window %d iteration %d: no biased odometry answer; going on cVAE-only",
                                     self.window_id, i)
                         break
-                    odo_i = WindowOdometry.from_deltas(obs.frame_indices, list(answer))
+                    odo_i = WindowOdometry.from_deltas(obs.frame_indices, list(answer), self.ground_ups)
                     result = self.optimizer.optimise(state, cfg.refine_iterations, odo_i, cfg.bias_scale * b)
                     iteration = i
                     agreement = path_agreement(result.R_wc, result.centre, odo_i)
@@ -331,8 +344,10 @@ class SlidingWindowEstimator:
         self.prev_start -= drop
         if cutoff is None:
             self.deltas.clear()
+            self.ground_ups.clear()
         else:
             self.deltas = {k: d for k, d in self.deltas.items() if k[1] >= cutoff}
+            self.ground_ups = {k: u for k, u in self.ground_ups.items() if k >= cutoff}
 
     def _emit_range(self, lo: int, hi: int, current, cur_start: int) -> None:
         """Emit frames [lo, hi) as final, blending the previous window's estimate into ``current``'s."""

@@ -66,11 +66,18 @@ class WindowOdometry:
     trans_known: torch.Tensor
     static: torch.Tensor
     rotation_only: torch.Tensor
+    ground_up: Optional[torch.Tensor] = None
+    ground_valid: Optional[torch.Tensor] = None
+    ground_focal: Optional[torch.Tensor] = None
     _chained: Optional[tuple] = field(default=None, init=False, repr=False, compare=False)
 
     @classmethod
-    def from_deltas(cls, frame_indices: Sequence[int], deltas: Sequence[OdometryDelta]) -> "WindowOdometry":
+    def from_deltas(cls, frame_indices: Sequence[int], deltas: Sequence[OdometryDelta],
+                    ground_ups: Optional[dict] = None) -> "WindowOdometry":
         """Match deltas to the window's pairs by (frame_a, frame_b); missing pairs count as invalid.
+        ground_ups: frame index -> (odometry's ground up (3,) in that camera, the focal px it was formed with, 0 =
+        unknown): ``ground_up`` (T, 3), ``ground_valid`` (T,) and ``ground_focal`` (T,) of the window's frames;
+        frames without one are not valid.
 
         A delta spanning several frames (odometry decimating a live stream: it pairs the newest image
         with the last one it processed) stands in for the consecutive pairs inside its span that have no
@@ -101,7 +108,16 @@ class WindowOdometry:
             if d.translation_known and tn > 0:
                 t[k] = torch.as_tensor(np.asarray(d.translation) / tn, dtype=torch.float32)
                 tk[k] = True
-        return cls(R, t, rv, tk, st, ro)
+        gu = torch.zeros(len(frame_indices), 3)
+        gv = torch.zeros(len(frame_indices), dtype=torch.bool)
+        gf = torch.zeros(len(frame_indices))
+        for k, f in enumerate(frame_indices):
+            g = (ground_ups or {}).get(int(f))
+            if g is not None:
+                gu[k] = torch.as_tensor(g[0], dtype=torch.float32)
+                gf[k] = float(g[1])
+                gv[k] = True
+        return cls(R, t, rv, tk, st, ro, gu, gv, gf)
 
     @property
     def num_valid(self) -> int:
@@ -422,6 +438,12 @@ class WindowOptimizer:
         if cfg.use_odometry and odometry is not None and cfg.w_odometry_orientation > 0 and odometry.num_valid:
             terms["odometry_orientation"] = L.odometry_orientation_loss(R_wc, *odometry.chained_orientations())
             w["odometry_orientation"] = cfg.w_odometry_orientation
+        if (cfg.use_odometry and odometry is not None and cfg.w_ground_plane > 0 and odometry.ground_valid is not None
+                and bool(odometry.ground_valid.any())):
+            up = L.ground_up_at_focal(odometry.ground_up, odometry.ground_focal, f_px.detach())
+            terms["ground_plane"] = L.ground_plane_loss(R_wc, up, odometry.ground_valid, cfg.ground_plane_robust,
+                                                        cfg.ground_plane_axes)
+            w["ground_plane"] = cfg.w_ground_plane
         if cfg.use_odometry and odometry is not None and cfg.w_static_camera > 0 and bool(odometry.static.any()):
             terms["static_camera"] = L.static_camera_loss(R_wc, s.centre, odometry.static)
             w["static_camera"] = cfg.w_static_camera
