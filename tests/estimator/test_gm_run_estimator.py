@@ -147,6 +147,20 @@ def test_offline_estimator_starts_its_first_window_from_the_whole_bag_focal(tiny
     assert causal.deltas[0].focal_px != pytest.approx(fe.focal_px)
 
 
+def test_offline_estimator_with_a_known_focal_gives_it_to_the_odometry(tiny_bag, complete_run):
+    """With known intrinsics (``focal_px``) the odometry forms every E, R-from-H and ground plane with that focal
+    and does not self-calibrate, as the odometry node with known_intrinsics; there is no whole-bag focal pass."""
+    from gm_estimator.estimator.config import EstimatorConfig
+    from gm_eval.offline import estimate_bag
+    run, _ = complete_run
+    cfg = EstimatorConfig.for_variant("complete", window_frames=20, stride_frames=10, iterations=0,
+                                      refine_iterations=0, max_refinements=0, focal_px=512.0)
+    res = estimate_bag(str(tiny_bag), str(run), cfg, progress=False)
+    assert res.focal_prior is None
+    assert all(d.focal_px == pytest.approx(512.0) for d in res.deltas)
+    assert res.estimates[0].focal_px == pytest.approx(512.0, rel=1e-5)
+
+
 def test_gm_run_gives_the_estimator_the_whole_bag_focal(tiny_bag, complete_run):
     """gm-run on a recorded bag self-calibrates the focal over all of it before the graph starts; the
     estimator node starts every window from it (its log says so) instead of the running estimates."""

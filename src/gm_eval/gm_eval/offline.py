@@ -184,10 +184,16 @@ def estimate_bag(bag: str, run: str, config: EstimatorConfig, weights: str | Non
     torch.set_num_threads(1)
     frames, detector = load_detections(run)
     by_index = {f.frame_index: f for f in frames}
-    odo = OfflineOdometry(params=odometry_params) if config.use_odometry else None
+    # A known focal (``focal_px``, from CameraInfo) is the odometry's too, and it neither self-calibrates nor
+    # needs the whole-bag pass: as the odometry node with known_intrinsics.
+    known = config.focal_px > 0
+    odo = OfflineOdometry(self_calibrate=not known, params=odometry_params) if config.use_odometry else None
     out = []
     est = SlidingWindowEstimator(load_pretrained(weights, config.fixed_ground), config, odo.request if odo else None, out.append)
-    ahead = whole_bag_focal(bag, odometry_params, progress) if odo is not None and focal_lookahead else None
+    if known and odo is not None:
+        odo.vo.set_focal(config.focal_px)
+    ahead = (whole_bag_focal(bag, odometry_params, progress)
+             if odo is not None and focal_lookahead and not known else None)
     if ahead is not None:
         est.set_focal_prior(ahead.focal_px, ahead.rel_std, ahead.pairs_used)
         odo.vo.set_focal(ahead.focal_px)  # odometry's E and R-from-H need it too, from the first pair on
