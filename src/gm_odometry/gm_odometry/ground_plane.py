@@ -146,10 +146,10 @@ def ground_plane_from_pair(frame_a: int, frame_b: int, pts_a: np.ndarray, pts_b:
     if normal is None:
         return GroundPlane(frame_a, frame_b, False, f"no plane within {params.max_tilt_deg} deg of the camera's up",
                            parallax_deg=med_par, num_points=len(X), num_inliers=int(inl.sum()))
-    g = GroundPlane(frame_a, frame_b, True, "", R_ba @ normal, med_par, len(X), int(inl.sum()))
-    if g.inlier_fraction < params.min_inlier_fraction:
-        return GroundPlane(frame_a, frame_b, False, f"plane holds {g.inlier_fraction:.2f} of the points < "
+    fraction = float(inl.sum()) / len(X)
+    if fraction < params.min_inlier_fraction:
+        return GroundPlane(frame_a, frame_b, False, f"plane holds {fraction:.2f} of the points < "
                            f"{params.min_inlier_fraction}", parallax_deg=med_par, num_points=len(X),
-                           num_inliers=g.num_inliers)
-    g.up = g.up / np.linalg.norm(g.up)
-    return g
+                           num_inliers=int(inl.sum()))
+    # the plane's normal is found in camera a; R_ba turns it into camera b (still unit)
+    return GroundPlane(frame_a, frame_b, True, "", R_ba @ normal, med_par, len(X), int(inl.sum()))

@@ -241,10 +241,8 @@ class VisualOdometry:
             R_wide = _rotation_of(*self._wide_rotation(wide.cls)) if wide is not None else None
         self.last_timing["wide"] = time.perf_counter() - t2
         t3 = time.perf_counter()
-        if wide is not None:
-            delta.ground = self._ground_plane(partner, frame_index, wide)
-        else:
-            delta.ground = self._ground_plane(prev, frame_index, rec)
+        ground_from, ground_rec = (partner, wide) if wide is not None else (prev, rec)
+        delta.ground = self._ground_plane(ground_from, frame_index, ground_rec)
         self.last_timing["ground"] = time.perf_counter() - t3
         A = self._orient(delta, self._orientation.get(prev), self._orientation.get(partner), R_wide,
                          len(self._recent) - self._recent.index(partner))
@@ -273,9 +271,10 @@ class VisualOdometry:
         decomposed with the current focal (ground_plane.py). The F is used whatever model the selection chose: a
         camera that moves over a textured floor is often a homography pair, and its F still has the parallax."""
         f = rec.cls.fundamental
-        if f is None or f.t is None or f.n_inliers < self.params.selection.min_inliers:
-            why = rec.cls.reason if f is None else f"too few F inliers ({f.n_inliers})"
-            return GroundPlane(a, b, False, f"no fundamental matrix: {why}")
+        if f is None:
+            return GroundPlane(a, b, False, f"no fundamental matrix: {rec.cls.reason}")
+        if f.t is None or f.n_inliers < self.params.selection.min_inliers:
+            return GroundPlane(a, b, False, f"no usable fundamental matrix ({f.n_inliers} inliers)")
         m = rec.matches
         return ground_plane_from_pair(a, b, m.pts_a[f.inliers], m.pts_b[f.inliers], self._C(), f.R, f.t,
                                       self.params.ground_plane, _pair_seed(a, b))

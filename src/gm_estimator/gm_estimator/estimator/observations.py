@@ -14,6 +14,9 @@ import numpy as np
 
 from ..body.topology import NUM_BLAZEPOSE
 
+MIN_DIRECTION_NORM = 1e-6
+"""Shorter vectors carry no direction (unit_or_none)."""
+
 
 @dataclass
 class FrameObservation:
@@ -139,3 +142,10 @@ class WindowObservations:
         s = slice(start, stop)
         return WindowObservations(self.frame_indices[s], self.stamps_ns[s], self.image_size, self.keypoints[s],
                                   self.keypoint_conf[s], self.local3d[s], self.local3d_conf[s], self.detected[s])
+
+
+def unit_or_none(v) -> Optional[np.ndarray]:
+    """v (3,) scaled to unit length, or None when it is not finite or too short to be a direction."""
+    u = np.asarray(v, dtype=np.float64).reshape(3)
+    n = float(np.linalg.norm(u)) if np.isfinite(u).all() else 0.0
+    return u / n if n > MIN_DIRECTION_NORM else None

@@ -10,7 +10,7 @@ from ..body.topology import JOINT_NAMES, NUM_BLAZEPOSE, PARENTS
 from ..geometry import matrix_to_quat, quat_to_matrix, vfov_from_focal
 from ..stamps import ns_from_stamp as stamp_ns  # noqa: F401 (the nodes import it from here)
 from ..stamps import sec_nanosec
-from .observations import FrameObservation, OdometryDelta
+from .observations import FrameObservation, OdometryDelta, unit_or_none
 from .sliding import BiasRequest, FrameEstimate
 
 
@@ -73,9 +73,7 @@ def delta_from_msg(m) -> OdometryDelta:
 def ground_up_from_msg(m) -> Optional[np.ndarray]:
     """gm_msgs/GroundPlane -> its up (3,) unit vector in frame b's camera, or None when it is not valid, not
     finite or not a direction."""
-    u = np.array([m.up.x, m.up.y, m.up.z], dtype=np.float64)
-    n = float(np.linalg.norm(u)) if np.isfinite(u).all() else 0.0
-    return u / n if bool(m.valid) and n > 1e-6 else None
+    return unit_or_none([m.up.x, m.up.y, m.up.z]) if bool(m.valid) else None
 
 
 def _pose(msg_pose, R, t) -> None:

@@ -28,7 +28,7 @@ from ..cvae.model import MotionCVAE
 from . import losses as L
 from .config import EstimatorConfig
 from .ground_memory import GroundMemory
-from .observations import FrameObservation, OdometryDelta, WindowObservations
+from .observations import FrameObservation, OdometryDelta, WindowObservations, unit_or_none
 from .refinement import BiasSchedule, path_agreement
 from .window import WindowOdometry, WindowOptimizer, WindowResult
 
@@ -210,11 +210,9 @@ class SlidingWindowEstimator:
     def add_ground_up(self, frame_index: int, up, focal_px: float = 0.0) -> None:
         """Odometry's measurement of the ground's up in one frame's camera: (3,) unit, optical frame
         (gm_msgs/GroundPlane), formed with focal_px (0 = unknown). Non-finite or zero vectors are ignored."""
-        u = np.asarray(up, dtype=np.float64).reshape(3)
-        n = float(np.linalg.norm(u))
-        f = float(focal_px) if np.isfinite(focal_px) and focal_px > 0 else 0.0
-        if np.isfinite(u).all() and n > 0:
-            self.ground_ups[int(frame_index)] = (u / n, f)
+        u = unit_or_none(up)
+        if u is not None:
+            self.ground_ups[int(frame_index)] = (u, float(focal_px) if np.isfinite(focal_px) and focal_px > 0 else 0.0)
 
     def finish(self) -> None:
         """Optimise what is left (a shorter last window) and emit every remaining frame as final."""
