@@ -34,15 +34,16 @@ def _run(cmd: list[str], log: Path) -> int:
 
 
 def make_bag(out: Path, terrain: str, path: str, vfov: float, seed: int, duration: float,
-             motion: Path | None = None) -> Path:
-    """gm-synth bag DIR/bags/NAME (procedural motion, or the BVH clip ``motion``, whose name then leads NAME)
-    and its recorded detections and odometry NAME.run (``gm-run --variant odometry``); both cached."""
-    lead = motion.stem if motion is not None else terrain
+             motion: Path | None = None, start: float = 0.0) -> Path:
+    """gm-synth bag DIR/bags/NAME (procedural motion, or the BVH clip ``motion`` from ``start`` seconds on,
+    whose name, with ``s<start>`` after it when the cut is not at 0, then leads NAME) and its recorded
+    detections and odometry NAME.run (``gm-run --variant odometry``); both cached."""
+    lead = terrain if motion is None else motion.stem + (f"s{start:g}" if start else "")
     bag = out / "bags" / f"{lead}_{path}_{int(vfov)}_{seed}"
     if not bag.exists():
         tmp = bag.with_name(bag.name + ".partial")
         subprocess.run(["rm", "-rf", str(tmp)])
-        extra = ["--motion", str(motion)] if motion is not None else []
+        extra = ["--motion", str(motion), "--start", f"{start:g}"] if motion is not None else []
         code = _run([str(BIN / "gm-synth"), "--terrain", terrain, "--path", path, "--vfov", str(vfov), "--seed",
                      str(seed), "--duration", str(duration), "--out", str(tmp)] + extra,
                     out / "logs" / f"{bag.name}.synth.log")

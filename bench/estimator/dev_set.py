@@ -14,6 +14,8 @@ writes DIR/TAG.json and DIR/TAG.md. Runs are cached by tag, so a repeated comman
 the cVAE's validation subjects 07 (walks, flat) and 36 (walks on uneven terrain, obstacle), up to 10 s each, with
 path types and FoVs cycled over the clips (``--mocap``: the clip folder, default ../shared/data/mocap). These
 are the bags issue 8's targets are defined on; the dev and held-out bags use gm-synth's procedural walks.
+``--split mocap_obstacle`` (mo1-mo15) films the held-out obstacle walks (36_01, and 36_28 in two 10-s halves)
+under every path type, for an obstacle mean that m14 alone does not decide.
 ``--split mocap_dev`` (md1-md14) does the same with walks and uneven-terrain walks of the cVAE's *training*
 subjects: real motion to choose settings on (the prior has seen these clips).
 
@@ -82,10 +84,26 @@ MOCAP_DEV_BAGS, MOCAP_DEV_CLIPS = mocap_split(
 """Walks (flat) and walks on uneven terrain (03) of the cVAE's *training* subjects: real motion to choose settings
 on without touching the held-out subjects. The prior has seen these clips (yet, in the sixteenth session, they
 scored worse than the held-out ones: MPJPE 41.5 against 32.1 mm on flat bags)."""
+MOCAP_OBSTACLE_STRETCHES = ("36_01", "36_28", "36_28@10")
+"""The held-out uneven-terrain walks as 10-s stretches ("clip@start_s"): 36_01 (4.7 s) whole, 36_28 (19.9 s)
+in two halves."""
+MOCAP_OBSTACLE_BAGS = {f"mo{i * len(MOCAP_PATHS) + k + 1}": ("obstacle", path, MOCAP_VFOVS[(i + k) % len(MOCAP_VFOVS)],
+                                                            400 + i * len(MOCAP_PATHS) + k + 1)
+                       for i in range(len(MOCAP_OBSTACLE_STRETCHES)) for k, path in enumerate(MOCAP_PATHS)}
+"""Every held-out obstacle stretch under every path type (mo1-mo15; FoVs cycled, seeds 401-415): the mocap split
+has only two obstacle bags (m13, m14), too few for a terrain mean that one bag cannot carry."""
+MOCAP_OBSTACLE_CLIPS = {n: MOCAP_OBSTACLE_STRETCHES[(int(n[2:]) - 1) // len(MOCAP_PATHS)] for n in MOCAP_OBSTACLE_BAGS}
 DEFAULT_MOCAP_DIR = Path(__file__).resolve().parents[3] / "shared" / "data" / "mocap"
-SPLITS = {"dev": DEV_BAGS, "heldout": HELDOUT_BAGS, "mocap": MOCAP_BAGS, "mocap_dev": MOCAP_DEV_BAGS}
-CLIP_OF_BAG = {**MOCAP_CLIPS, **MOCAP_DEV_CLIPS}
-"""The BVH clip of every mocap bag (names are unique across splits: m1..., md1...)."""
+SPLITS = {"dev": DEV_BAGS, "heldout": HELDOUT_BAGS, "mocap": MOCAP_BAGS, "mocap_dev": MOCAP_DEV_BAGS,
+          "mocap_obstacle": MOCAP_OBSTACLE_BAGS}
+CLIP_OF_BAG = {**MOCAP_CLIPS, **MOCAP_DEV_CLIPS, **MOCAP_OBSTACLE_CLIPS}
+"""The BVH clip of every mocap bag, "clip" or "clip@start_s" (names are unique across splits: m1..., md1..., mo1...)."""
+
+
+def clip_stretch(spec: str) -> tuple[str, float]:
+    """("36_28", 10.0) from "36_28@10"; a bare clip name starts at 0 s."""
+    clip, _, start = spec.partition("@")
+    return clip, float(start) if start else 0.0
 
 
 def find_clip(mocap_dir: Path, clip: str) -> Path:
@@ -106,9 +124,10 @@ def build(out: Path, names: list[str], jobs: int = 2, split: dict = DEV_BAGS,
     def one(n: str) -> Path:
         terrain, path, vfov, seed = split[n]
         if n in CLIP_OF_BAG:
+            clip, start = clip_stretch(CLIP_OF_BAG[n])
             # gm-synth takes any obstacle kind for a clip and builds the clip's own boxes
             return make_bag(out, "flat" if terrain == "flat" else "single-step", path, vfov, seed,
-                            MOCAP_DURATION_S, motion=find_clip(mocap_dir, CLIP_OF_BAG[n]))
+                            MOCAP_DURATION_S, motion=find_clip(mocap_dir, clip), start=start)
         return make_bag(out, terrain, path, vfov, seed, DEV_DURATION_S)
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
@@ -163,8 +182,9 @@ def main(argv=None) -> int:
     ap.add_argument("--weights", default=None, help="cVAE weights (default: the shipped ones)")
     ap.add_argument("--split", choices=sorted(SPLITS), default="dev",
                     help="dev (d1-d10), heldout (h1-h10), mocap (m1-m14: real clips of held-out subjects) or "
-                         "mocap_dev (md1-md14: real clips of training subjects)")
-    ap.add_argument("--mocap", default=str(DEFAULT_MOCAP_DIR), help="folder of the BVH clips (--split mocap or mocap_dev)")
+                         "mocap_dev (md1-md14: real clips of training subjects) or mocap_obstacle (mo1-mo15: the held-out "
+                         "obstacle walks under every path type)")
+    ap.add_argument("--mocap", default=str(DEFAULT_MOCAP_DIR), help="folder of the BVH clips (the mocap splits)")
     ap.add_argument("--bags", default="", help="subset, e.g. d1,d4 (default: all of the split)")
     ap.add_argument("--jobs", type=int, default=2, help="gm-estimate processes at a time")
     a = ap.parse_args(argv)

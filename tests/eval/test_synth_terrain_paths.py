@@ -187,3 +187,39 @@ def test_gm_synth_levels_a_real_walk_captured_on_a_tilted_floor():
     angles = np.degrees(np.arccos(np.clip((np.trace(turn, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)))
     assert 0.9 < angles.mean() < 1.3 and angles.std() < 1e-3
     np.testing.assert_allclose(turn, np.broadcast_to(turn[0], turn.shape), atol=1e-6)
+
+
+@pytest.mark.skipif(not WALK_ON_A_TILTED_FLOOR.exists(), reason=f"{WALK_ON_A_TILTED_FLOOR} not present")
+def test_gm_synth_start_cuts_a_real_clip_later():
+    """--start S takes the clip from S seconds on: the cut's first pose is the clip's pose at S (up to the
+    levelling, a rigid motion), and it holds no more than the clip has left."""
+    from gm_estimator.body.retarget import retarget_bvh
+    from gm_eval import synth_cli
+
+    original, _ = retarget_bvh(str(WALK_ON_A_TILTED_FLOOR), fps=30.0)
+    cut = synth_cli.bvh_motion(str(WALK_ON_A_TILTED_FLOOR), "flat", 100.0, 30.0, start_s=1.0)
+    assert len(cut.joints) == original.num_frames - 30
+
+    def pairwise(j):
+        return np.linalg.norm(j[:, None] - j[None], axis=-1)
+
+    np.testing.assert_allclose(pairwise(cut.joints[0]), pairwise(original.joints[30]), atol=1e-6)
+    assert np.abs(pairwise(cut.joints[0]) - pairwise(original.joints[0])).max() > 0.01
+
+
+@pytest.mark.skipif(not WALK_ON_A_TILTED_FLOOR.exists(), reason=f"{WALK_ON_A_TILTED_FLOOR} not present")
+def test_gm_synth_start_past_the_clip_is_an_error():
+    from gm_eval import synth_cli
+
+    with pytest.raises(synth_cli.SynthError, match="leaves fewer than"):
+        synth_cli.bvh_motion(str(WALK_ON_A_TILTED_FLOOR), "flat", 4.0, 30.0, start_s=60.0)
+    with pytest.raises(synth_cli.SynthError, match="negative"):
+        synth_cli.bvh_motion(str(WALK_ON_A_TILTED_FLOOR), "flat", 4.0, 30.0, start_s=-1.0)
+
+
+def test_gm_synth_start_needs_a_clip(tmp_path, capsys):
+    from gm_eval import synth_cli
+
+    assert synth_cli.main(["--start", "1", "--duration", "1", "--out", str(tmp_path / "bag")]) == 2
+    assert "--start needs a BVH clip" in capsys.readouterr().err
+    assert not (tmp_path / "bag").exists()

@@ -40,6 +40,8 @@ PFST_VFOVS = (115.0, 103.0, 90.0, 71.0)
 START_STAMP_NS = 1_700_000_000 * 10**9  # fixed epoch: bags are deterministic for a seed
 DEFAULT_FPS = 30.0
 PROCEDURAL_STEP_HEIGHT_M = 0.2
+MIN_CLIP_FRAMES = 30
+"""Fewest frames a cut of a BVH clip (``--start``) may leave: under a second is no bag to estimate from."""
 TOPICS = {
     "image": "/camera/image/compressed",
     "camera_info": "/camera/camera_info",
@@ -85,8 +87,11 @@ def procedural_motion(terrain_kind: str, duration_s: float, seed: int, fps: floa
     return SceneMotion(clip.joints, clip.root_rot, np.zeros(0), 1.72, f"procedural-{terrain_kind}-{seed}", scene)
 
 
-def bvh_motion(path: str, terrain_kind: str, duration_s: float, fps: float) -> SceneMotion:
-    """A real clip, retargeted; terrain from where its feet actually step up."""
+def bvh_motion(path: str, terrain_kind: str, duration_s: float, fps: float, start_s: float = 0.0) -> SceneMotion:
+    """A real clip, retargeted; terrain from where its feet actually step up.
+
+    The stretch [start_s, start_s + duration_s) of the clip (seconds; cut at the clip's end) is used, so one
+    long clip gives several bags."""
     from gm_estimator.body.bvh import BvhError
     from gm_estimator.body.retarget import retarget_bvh
 
@@ -94,9 +99,15 @@ def bvh_motion(path: str, terrain_kind: str, duration_s: float, fps: float) -> S
         motion, _report = retarget_bvh(path, fps=fps)
     except (BvhError, OSError, ValueError) as exc:
         raise SynthError(f"{path}: cannot use this clip ({exc})") from None
-    n = min(motion.num_frames, int(round(duration_s * fps)))
-    joints = motion.joints[:n]
-    root_rot = motion.local_rot[:n, 0]
+    if start_s < 0.0:
+        raise SynthError(f"{path}: start {start_s:g} s is negative")
+    first = int(round(start_s * fps))
+    if first + MIN_CLIP_FRAMES > motion.num_frames:
+        raise SynthError(f"{path}: start {start_s:g} s leaves fewer than {MIN_CLIP_FRAMES} frames of its "
+                         f"{motion.num_frames / fps:.1f} s")
+    n = min(motion.num_frames - first, int(round(duration_s * fps)))
+    joints = motion.joints[first:first + n]
+    root_rot = motion.local_rot[first:first + n, 0]
     labels = detect_contacts(joints, fps=fps)
     # A capture floor that is not level would read as steps: level it first (a rotation about a
     # horizontal axis through the clip's start; a steeper fit is left alone as real terrain).
@@ -212,6 +223,8 @@ def main(argv=None) -> int:
     ap.add_argument("--vfov", type=float, default=90.0, help=f"vertical FoV, deg (PFST: {PFST_VFOVS})")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=8.0, help="seconds of motion")
+    ap.add_argument("--start", type=float, default=0.0,
+                    help="seconds into a BVH clip where the motion starts (not for procedural motion)")
     ap.add_argument("--fps", type=float, default=DEFAULT_FPS)
     ap.add_argument("--width", type=int, default=DEFAULT_WIDTH)
     ap.add_argument("--height", type=int, default=DEFAULT_HEIGHT)
@@ -221,9 +234,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         if args.motion == "procedural":
+            if args.start:
+                raise SynthError("--start needs a BVH clip (--motion FILE); procedural motion has no clip to cut")
             motion = procedural_motion(args.terrain, args.duration, args.seed, args.fps)
         else:
-            motion = bvh_motion(args.motion, args.terrain, args.duration, args.fps)
+            motion = bvh_motion(args.motion, args.terrain, args.duration, args.fps, start_s=args.start)
         cfg = DegradeConfig()
         if args.clean:
             cfg = dataclasses.replace(cfg, motion_blur=False, noise=False, exposure=False, low_texture=False)
