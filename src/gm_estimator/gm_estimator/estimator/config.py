@@ -60,6 +60,7 @@ class EstimatorConfig:
     # the held-out four 90-degree bags are mixed (complete flat 52.5 -> 46.4, obstacle 86.5 -> 92.2 mm); 200: dev subject 71.7
     w_pose: float = 100.0
     w_shape: float = 0.01
+    shape_bound: float = 0.0
     w_prior: float = 0.03
     w_skate: float = 1000.0  # dev d1-d10 with the camera-level term, 200 / 1000: subject 75.6 / 68.2 mm
     w_step_plane: float = 1.0
@@ -75,6 +76,7 @@ class EstimatorConfig:
     w_root_smooth: float = 3000.0
     root_smooth_vertical_factor: float = 1.0
     w_overlap: float = 10.0
+    w_overlap_orientation: float = 0.0
     w_focal_prior: float = 0.05
     w_upright: float = 100.0
     # trunk, 0 -> ankles_neck, 2.5 (twenty-fifth session; 2.5 is near the 2.3 deg mean lean of that line over the
@@ -160,6 +162,8 @@ class EstimatorConfig:
             raise ValueError(f"schedule {self.schedule!r}: one of {', '.join(SCHEDULES)}")
         if self.fixed_camera and len(tuple(self.camera_pose)) != 7:
             raise ValueError("camera_pose needs 7 numbers (x, y, z, qx, qy, qz, qw)")
+        if self.shape_bound < 0:
+            raise ValueError(f"shape_bound must be >= 0 (0 = unbounded), got {self.shape_bound}")
         if self.focal_px < 0:
             raise ValueError(f"focal_px must be >= 0 (0 = estimate), got {self.focal_px}")
         if not 1.0 <= self.initial_vfov_deg <= 170.0:
@@ -265,7 +269,14 @@ DESCRIPTIONS: dict[str, str] = {
                     "ankles_neck (the ankles' midpoint -> neck)",
     "upright_lean_deg": "forward lean (deg) that w_upright gives the mean upright_axis (0 = vertical)",
     "w_focal_prior": "weight of odometry's self-calibrated focal (per squared std of log f), variants with odometry",
+    "shape_bound": "largest |beta_k| the body shape may take (the shape space is N(0, I) over the training "
+                   "subjects, whose |beta_k| reach 2.6); the weak L_B alone let a far, small person's "
+                   "proportions run to |beta| 11 with a 6-cm trunk; 0 = unbounded",
     "w_overlap": "weight of continuity with the previous window on overlapping frames, per m^2",
+    "w_overlap_orientation": "weight of the camera's orientation on the overlapping frames against the previous "
+                             "window's, per squared Frobenius norm: odometry's chained rotations fix the camera's "
+                             "turning only within a window, so without it each window may tilt the whole camera "
+                             "path anew; 0 = off",
     "w_guess": "weight of the initial guess (IK fit) the first guess_iterations fit, per m^2",
     "w_support": "weight of the piecewise-flat ground term on the lagged support height (support_kernel); 0 = off "
                  "(the default: it flattened real steps)",

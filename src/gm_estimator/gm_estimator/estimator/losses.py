@@ -393,3 +393,18 @@ def overlap_loss(joints: torch.Tensor, centre: torch.Tensor, prev_joints: Option
         return joints.new_zeros(())
     n = prev_joints.shape[0]
     return (joints[:n] - prev_joints).square().sum(-1).mean() + (centre[:n] - prev_centre).square().sum(-1).mean()
+
+
+def overlap_orientation_loss(R_wc: torch.Tensor, prev_R_wc: Optional[torch.Tensor]) -> torch.Tensor:
+    """Continuity of the camera's orientation with the previous window on the overlapping frames (the first
+    n of this window): mean squared Frobenius distance between R_wc[:n] (T, 3, 3) and prev_R_wc (n, 3, 3),
+    dimensionless (about twice the squared angle in radians); 0 without an overlap.
+
+    The odometry orientation term holds each window's camera turning relative to its own first frame, and
+    the overlap term holds joints and camera centres, which a small rotation of the whole window about the
+    camera barely moves; so a window could tilt its whole camera path (36_01 climbing a box, followed at
+    115 deg: 7.8 deg at one window start, the person then sank through the floor)."""
+    if prev_R_wc is None or prev_R_wc.shape[0] == 0:
+        return R_wc.new_zeros(())
+    n = prev_R_wc.shape[0]
+    return (R_wc[:n] - prev_R_wc).square().sum((-1, -2)).mean()

@@ -194,6 +194,7 @@ class WindowState:
     optimizer: Optional[torch.optim.Optimizer] = None
     prev_joints: Optional[torch.Tensor] = None   # (n, 24, 3) previous window's overlap frames
     prev_centre: Optional[torch.Tensor] = None   # (n, 3)
+    prev_R_wc: Optional[torch.Tensor] = None     # (n, 3, 3)
     guess_joints: Optional[torch.Tensor] = None  # (T, 24, 3) the initial guess the first iterations fit
     ground_levels: Optional[torch.Tensor] = None  # (L,) m world z, remembered ground levels (ground_memory.py)
     ground_target: Optional[tuple] = None  # (target (T, 2) m, on_level (T, 2) bool): losses.assign_ground_levels
@@ -348,6 +349,7 @@ class WindowOptimizer:
         if n_keep:
             state.prev_joints = prev.joints[prev_offset:prev_offset + n_keep].clone()
             state.prev_centre = prev.centre[prev_offset:prev_offset + n_keep].clone()
+            state.prev_R_wc = prev.R_wc[prev_offset:prev_offset + n_keep].clone()
         for p in self._params(state):
             p.requires_grad_(True)
         if cfg.fixed_camera:
@@ -405,6 +407,8 @@ class WindowOptimizer:
             terms["root_smooth"] = L.root_smoothness_loss(j, cfg.root_smooth_vertical_factor)
         terms["overlap"] = L.overlap_loss(j, s.centre, s.prev_joints, s.prev_centre)
         terms["upright"] = L.upright_loss(j, cfg.upright_axis, cfg.upright_lean_deg)
+        if cfg.w_overlap_orientation > 0 and not cfg.fixed_camera:
+            terms["overlap_orientation"] = L.overlap_orientation_loss(R_wc, s.prev_R_wc)
         if cfg.use_step_planes and cfg.w_step_plane > 0:
             terms["step_plane"] = L.step_plane_term(j, contact, r.step_plane_prob[0], cfg.step_plane_labels)
         if cfg.w_support > 0:
@@ -417,7 +421,8 @@ class WindowOptimizer:
             terms["ground_memory"] = L.ground_memory_loss(j, contact, *s.ground_target, cfg.ground_memory_robust_m,
                                                           cfg.ground_memory_kernel, cfg.ground_memory_moves)
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
-             "camera_smooth": cfg.w_camera_smooth, "root_smooth": cfg.w_root_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap, "step_plane": cfg.w_step_plane,
+             "camera_smooth": cfg.w_camera_smooth, "root_smooth": cfg.w_root_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap,
+             "overlap_orientation": cfg.w_overlap_orientation, "step_plane": cfg.w_step_plane,
              "support": cfg.w_support, "ground_memory": cfg.w_ground_memory}
         if cfg.w_camera_level > 0 and not cfg.fixed_camera:
             terms["camera_level"] = L.camera_level_loss(s.centre, cfg.support_lag_frames, cfg.fps)
@@ -472,6 +477,8 @@ class WindowOptimizer:
             opt.step()
             with torch.no_grad():
                 s.log_f.clamp_(*LOG_UNIT_FOCAL_RANGE)
+                if cfg.shape_bound > 0:
+                    s.beta.clamp_(-cfg.shape_bound, cfg.shape_bound)
             s.iterations += 1
         s.seconds += time.perf_counter() - t0
         with torch.no_grad():
