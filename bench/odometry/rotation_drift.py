@@ -36,6 +36,7 @@ from gm_eval.offline import IMAGE_TOPIC  # noqa: E402
 from gm_eval.score import CAMERA_INFO_TOPIC, GT_CAMERA_TOPIC  # noqa: E402
 from gm_odometry.image_decode import decode_compressed  # noqa: E402
 from gm_odometry.model_selection import MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY, MODEL_NAMES  # noqa: E402
+from gm_odometry.biased_ransac import RansacParams  # noqa: E402
 from gm_odometry.odometry import OdometryParams, VisualOdometry  # noqa: E402
 from gm_odometry.wide_rotation import DEFAULT_ROTATION_SPAN, DEFAULT_WIDE_MODEL, WIDE_MODELS  # noqa: E402
 
@@ -68,11 +69,13 @@ def rotation_vector_deg(R: np.ndarray) -> np.ndarray:
 
 
 def bag_rotation_errors(bag: str, rotation_span: int = DEFAULT_ROTATION_SPAN,
-                        wide_model: str = DEFAULT_WIDE_MODEL) -> dict:
+                        wide_model: str = DEFAULT_WIDE_MODEL, planar_homography: bool = False) -> dict:
     """Per-pair rotation errors of the unbiased odometry on one bag (module docstring); rotation_span and
-    wide_model as OdometryParams (span 1: consecutive pairs only, the odometry before the twelfth session)."""
+    wide_model as OdometryParams (span 1: consecutive pairs only, the odometry before the twelfth session),
+    planar_homography as RansacParams."""
     R_wc, centres = ground_truth_poses(bag)
-    vo = VisualOdometry(OdometryParams(rotation_span=rotation_span, wide_model=wide_model))
+    vo = VisualOdometry(OdometryParams(rotation_span=rotation_span, wide_model=wide_model,
+                                       ransac=RansacParams(planar_homography=planar_homography)))
     vo.set_focal(true_focal_px(bag))
     pairs = []
     with BagReader(bag) as r:
@@ -133,16 +136,18 @@ def main(argv=None) -> int:
                     help="frames between the frames of the wide pair blended into each rotation (1 = off)")
     ap.add_argument("--wide-model", default=DEFAULT_WIDE_MODEL, choices=WIDE_MODELS,
                     help="which model of the wide pair gives its rotation (gm_odometry.wide_rotation)")
+    ap.add_argument("--planar-homography", action="store_true",
+                    help="read homographies that are not rotations as the floor seen by a translating camera")
     a = ap.parse_args(argv)
     cv2.setNumThreads(1)
-    results = [bag_rotation_errors(b, a.rotation_span, a.wide_model) for b in a.bag]
+    results = [bag_rotation_errors(b, a.rotation_span, a.wide_model, a.planar_homography) for b in a.bag]
     table = markdown(results)
     print(table)
     if a.out:
         out = Path(a.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         cmd = (f"python bench/odometry/rotation_drift.py --rotation-span {a.rotation_span} --wide-model {a.wide_model} "
-               + " ".join(f"--bag {b}" for b in a.bag))
+               + ("--planar-homography " if a.planar_homography else "") + " ".join(f"--bag {b}" for b in a.bag))
         out.write_text(f"`{cmd}`\n\n{table}\n")
         out.with_suffix(".json").write_text(json.dumps(results, indent=1))
     return 0

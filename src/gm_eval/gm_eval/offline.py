@@ -255,8 +255,9 @@ def _config(variant: str, sets) -> EstimatorConfig:
         raise OfflineError(str(exc)) from exc
 
 
-ODOMETRY_SETTABLE = ("rotation_span", "wide_weight", "max_disagreement_deg", "wide_model")
-"""OdometryParams fields ``--odometry-set`` may override (the odometry node's parameters of the same names)."""
+ODOMETRY_SETTABLE = ("rotation_span", "wide_weight", "max_disagreement_deg", "wide_model", "planar_homography")
+"""OdometryParams fields ``--odometry-set`` may override (the odometry node's parameters of the same names;
+planar_homography is RansacParams')."""
 
 
 def _odometry_params(sets) -> dict:
@@ -270,6 +271,9 @@ def _odometry_params(sets) -> dict:
         if k not in ODOMETRY_SETTABLE:
             raise OfflineError(f"--odometry-set {k}: not settable (one of {', '.join(ODOMETRY_SETTABLE)})")
         kw[k] = yaml.safe_load(v)
+    if "planar_homography" in kw:
+        from gm_odometry.biased_ransac import RansacParams
+        kw["ransac"] = RansacParams(planar_homography=bool(kw.pop("planar_homography")))
     try:
         OdometryParams(**kw)
     except (TypeError, ValueError) as exc:

@@ -32,7 +32,8 @@ import numpy as np
 
 from .eight_point import (decompose_essential, eight_point, essential_from_fundamental, rays,
                           sampson_sq, sampson_weights)
-from .homography import homography_dlt, rotation_from_homography, transfer_sq
+from .homography import (PLANAR_MAX_TILT_DEG, PLANAR_MIN_EXCESS, homography_dlt, planar_rotation_from_homography,
+                         rotation_from_homography, transfer_sq)
 
 MODEL_F = "F"
 MODEL_H = "H"
@@ -48,7 +49,10 @@ class RansacParams:
     max_iterations / min_iterations: bounds on the number of minimal-sample hypotheses; batch: hypotheses
     scored per numpy call. confidence: adaptive-termination probability. lo_iterations: LO re-fits.
     s_rt: s_R/T of eq. 5.22. seed: base RNG seed (the caller mixes in the frame pair for per-pair seeds).
-    cheirality_points: matches used to pick the E decomposition of every hypothesis in biased runs."""
+    cheirality_points: matches used to pick the E decomposition of every hypothesis in biased runs.
+    planar_homography: a final homography whose C^-1 H C is not a rotation (sigma_1 / sigma_3 - 1 over
+    planar_min_excess) is read as the floor (normal within planar_max_tilt_deg of the camera's up) seen by a
+    translating camera, and gives that decomposition's rotation (homography.planar_rotation_from_homography)."""
 
     threshold_px: float = 2.0
     max_iterations: int = 512
@@ -59,6 +63,9 @@ class RansacParams:
     s_rt: float = DEFAULT_S_RT
     seed: int = 0
     cheirality_points: int = 64
+    planar_homography: bool = False
+    planar_min_excess: float = PLANAR_MIN_EXCESS
+    planar_max_tilt_deg: float = PLANAR_MAX_TILT_DEG
 
 
 @dataclass
@@ -113,8 +120,10 @@ def _msac(err_sq: np.ndarray, th: float) -> np.ndarray:
 class _Kit:
     """Model-specific operations for the generic loop."""
 
-    def __init__(self, model: str, pts_a: np.ndarray, pts_b: np.ndarray, C: np.ndarray, n_cheir: int):
+    def __init__(self, model: str, pts_a: np.ndarray, pts_b: np.ndarray, C: np.ndarray, n_cheir: int,
+                 params: Optional["RansacParams"] = None):
         self.model, self.pa, self.pb, self.C = model, pts_a, pts_b, C
+        self.params = params
         self.ra, self.rb = rays(pts_a, C), rays(pts_b, C)
         n = len(pts_a)
         # Fixed, evenly spread subset for the per-hypothesis cheirality vote (deterministic, seed-independent).
@@ -137,6 +146,11 @@ class _Kit:
 
     def final_pose(self, M: np.ndarray, inliers: np.ndarray):
         if self.model == MODEL_H:
+            p = self.params
+            if p is not None and p.planar_homography:
+                R, _ = planar_rotation_from_homography(M, self.C, self.pa[inliers], self.pb[inliers],
+                                                       p.planar_min_excess, p.planar_max_tilt_deg)
+                return R, None
             return rotation_from_homography(M, self.C), None
         E = essential_from_fundamental(M[None], self.C)
         R, t, _ = decompose_essential(E, self.ra, self.rb, inliers[None])
@@ -174,7 +188,7 @@ def run_ransac(model: str, pts_a: np.ndarray, pts_b: np.ndarray, C: np.ndarray, 
     n = len(pts_a)
     if n < m:
         raise ValueError(f"need at least {m} matches for model {model}, got {n}")
-    kit = _Kit(model, pts_a, pts_b, C, params.cheirality_points)
+    kit = _Kit(model, pts_a, pts_b, C, params.cheirality_points, params)
     th = float(params.threshold_px)
     th2 = th * th
     biased = target is not None and bias_weight > 0.0

@@ -75,3 +75,53 @@ def rotation_from_homography(H: np.ndarray, C: np.ndarray) -> np.ndarray:
     det = np.linalg.det(M)
     M = M * np.sign(det)[..., None, None]
     return project_to_so3(M)
+
+
+PLANAR_MIN_EXCESS = 0.005
+"""Default for :func:`planar_rotation_from_homography`: the smallest sigma_1 / sigma_3 - 1 of C^-1 H C taken for a
+plane seen by a translating camera (a pure rotation has 1 exactly; on mocap bag mo1, a floor seen by a camera
+walking beside the subject, the median was 1.016, and 1.008 on mo2)."""
+PLANAR_MIN_IN_FRONT = 0.9
+"""Share of a homography's inliers a decomposition must put in front of both cameras (noise may flip a few)."""
+PLANAR_MAX_TILT_DEG = 35.0
+"""Default cone: the plane's normal must lie within this of camera a's down (+y), i.e. the plane is the floor."""
+
+
+def planar_rotation_from_homography(H: np.ndarray, C: np.ndarray, pts_a: np.ndarray, pts_b: np.ndarray,
+                                    min_excess: float = PLANAR_MIN_EXCESS,
+                                    max_tilt_deg: float = PLANAR_MAX_TILT_DEG) -> tuple[np.ndarray, bool]:
+    """R_ba of a homography that may be a floor seen by a translating camera: (R (3, 3), planar).
+
+    A pure rotation gives C^-1 H C = s R, whose singular values are equal; a plane with normal n at distance
+    d seen across a translation t gives R + t n^T / d, whose are not. Reading such an H as a rotation folds the
+    translation into it (a roll and pitch bias: 0.46 deg a pair on mo1, against 0.09 deg for the plane's own
+    rotation). So when sigma_1 / sigma_3 - 1 exceeds ``min_excess`` the H is decomposed (OpenCV's
+    decomposeHomographyMat), the solutions that put the inliers pts_a / pts_b (N, 2) px in front of both
+    cameras (a share PLANAR_MIN_IN_FRONT) are kept, and the one whose plane lies below camera a (normal within
+    ``max_tilt_deg`` of its down, +y) gives R (planar True). Otherwise, or when no solution passes, R is the rotation reading
+    (:func:`rotation_from_homography`, planar False)."""
+    import cv2
+
+    R_rot = rotation_from_homography(H, C)
+    s = np.linalg.svd(np.linalg.inv(C) @ H @ C, compute_uv=False)
+    if s[2] <= 0 or s[0] / s[2] - 1.0 < min_excess or len(pts_a) < 4:
+        return R_rot, False
+    n_sol, Rs, _, normals = cv2.decomposeHomographyMat(np.asarray(H, np.float64), np.asarray(C, np.float64))
+    Cinv = np.linalg.inv(C)
+    ray_a = np.c_[pts_a, np.ones(len(pts_a))] @ Cinv.T
+    ray_b = np.c_[pts_b, np.ones(len(pts_b))] @ Cinv.T
+    cos_min = np.cos(np.radians(max_tilt_deg))
+    best, best_up = None, cos_min
+    for i in range(n_sol):
+        n = np.asarray(normals[i], float).ravel()
+        # the plane n.X = d (d > 0) holds the inliers in front of both cameras (OpenCV's visibility test)
+        front = (ray_a @ n > 0) & (ray_b @ (np.asarray(Rs[i], float) @ n) > 0)
+        if front.mean() < PLANAR_MIN_IN_FRONT:
+            continue
+        # OpenCV's normal points from the camera towards the plane: down (+y, camera y points down) for a floor
+        down = n[1] / max(np.linalg.norm(n), 1e-12)
+        if down >= best_up:
+            best, best_up = i, down
+    if best is None:
+        return R_rot, False
+    return project_to_so3(np.asarray(Rs[best], float)), True

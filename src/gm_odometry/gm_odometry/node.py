@@ -178,6 +178,9 @@ class OdometryNode(Node):
                                                   "(also where selection chose a homography) or 'selected'"))
         dp("max_disagreement_deg", DEFAULT_MAX_DISAGREEMENT_DEG, _float(0.01, 180.0, "a wide rotation further than "
                                                                         "this from the pair's own is not taken"))
+        dp("planar_homography", False, _str("read a homography that is not a rotation as the floor seen by a "
+                                            "translating camera and take that decomposition's rotation (false: "
+                                            "every homography is read as a rotation)"))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
 
         topics = {n: g(n) for n in ("image_topic", "compressed_topic", "delta_topic", "bias_topic", "biased_topic",
@@ -198,7 +201,8 @@ class OdometryNode(Node):
                                    g("mutual")),
             ransac=RansacParams(threshold_px=g("ransac_threshold_px"), max_iterations=g("ransac_max_iterations"),
                                 min_iterations=g("ransac_min_iterations"), confidence=g("ransac_confidence"),
-                                lo_iterations=g("lo_iterations"), s_rt=g("s_rt"), seed=g("seed")),
+                                lo_iterations=g("lo_iterations"), s_rt=g("s_rt"), seed=g("seed"),
+                                planar_homography=bool(g("planar_homography"))),
             selection=SelectionParams(min_matches=g("min_matches"), min_inliers=g("min_inliers"),
                                       static_shift_px=g("static_shift_px"), gric_margin=g("gric_margin")),
             vfov_deg=g("vfov_deg"), focal_px=g("focal_px") or None, cache_pairs=g("cache_pairs"),
