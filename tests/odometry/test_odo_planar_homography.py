@@ -80,3 +80,14 @@ def test_ransac_reads_the_floor_homography_by_its_option(planar):
     res = run_ransac(MODEL_H, pa, pb, C, RansacParams(planar_homography=planar), seed=0)
     err = _angle_deg(res.R, R_true)
     assert (err < 0.05) if planar else (err > 0.15)
+
+
+def test_gm_estimate_passes_the_option_to_its_odometry():
+    """gm-estimate --odometry-set planar_homography=true reaches the odometry's RANSAC parameters."""
+    from gm_eval.offline import _odometry_params
+    from gm_odometry.odometry import OdometryParams
+
+    kw = _odometry_params(["planar_homography=true", "rotation_span=4"])
+    params = OdometryParams(**kw)
+    assert params.ransac.planar_homography and params.rotation_span == 4
+    assert not OdometryParams().ransac.planar_homography
