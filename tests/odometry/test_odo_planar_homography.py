@@ -83,11 +83,11 @@ def test_ransac_reads_the_floor_homography_by_its_option(planar):
 
 
 def test_gm_estimate_passes_the_option_to_its_odometry():
-    """gm-estimate --odometry-set planar_homography=true reaches the odometry's RANSAC parameters."""
+    """gm-estimate --odometry-set planar_homography=false reaches the odometry's RANSAC parameters."""
     from gm_eval.offline import _odometry_params
     from gm_odometry.odometry import OdometryParams
 
-    kw = _odometry_params(["planar_homography=true", "rotation_span=4"])
+    kw = _odometry_params(["planar_homography=false", "rotation_span=4"])
     params = OdometryParams(**kw)
-    assert params.ransac.planar_homography and params.rotation_span == 4
-    assert not OdometryParams().ransac.planar_homography
+    assert not params.ransac.planar_homography and params.rotation_span == 4
+    assert OdometryParams().ransac.planar_homography  # on by default

@@ -178,7 +178,7 @@ class OdometryNode(Node):
                                                   "(also where selection chose a homography) or 'selected'"))
         dp("max_disagreement_deg", DEFAULT_MAX_DISAGREEMENT_DEG, _float(0.01, 180.0, "a wide rotation further than "
                                                                         "this from the pair's own is not taken"))
-        dp("planar_homography", False, _str("read a homography that is not a rotation as the floor seen by a "
+        dp("planar_homography", True, _str("read a homography that is not a rotation as the floor seen by a "
                                             "translating camera and take that decomposition's rotation (false: "
                                             "every homography is read as a rotation)"))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
