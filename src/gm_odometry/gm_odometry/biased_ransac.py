@@ -65,7 +65,7 @@ class RansacParams:
     cheirality_points: int = 64
     # on (twenty-seventh session): rotation drift at the true focal, mocap mo1 49.4 -> 15.2 deg over 139 frames,
     # m6 1.1 -> 0.6, m11 0.7 -> 0.6, no bag worse; gm-estimate subject mm mo1 148.2 -> 84.2, mocap m1-m14 flat /
-    # obstacle 29.8 / 110.8 -> 30.7 / 109.9, mo1-mo15 in the log
+    # obstacle 29.8 / 110.8 -> 30.4 / 109.9, mo1-mo15 in the log
     planar_homography: bool = True
     planar_min_excess: float = PLANAR_MIN_EXCESS
     planar_max_tilt_deg: float = PLANAR_MAX_TILT_DEG
