@@ -255,9 +255,10 @@ def _config(variant: str, sets) -> EstimatorConfig:
         raise OfflineError(str(exc)) from exc
 
 
-ODOMETRY_SETTABLE = ("rotation_span", "wide_weight", "max_disagreement_deg", "wide_model", "planar_homography")
+ODOMETRY_SETTABLE = ("rotation_span", "wide_weight", "max_disagreement_deg", "wide_model", "planar_homography",
+                     "min_contrast_range")
 """OdometryParams fields ``--odometry-set`` may override (the odometry node's parameters of the same names;
-planar_homography is RansacParams')."""
+planar_homography is RansacParams', min_contrast_range FeatureParams')."""
 
 
 def _odometry_params(sets) -> dict:
@@ -274,6 +275,12 @@ def _odometry_params(sets) -> dict:
     if "planar_homography" in kw:
         from gm_odometry.biased_ransac import RansacParams
         kw["ransac"] = RansacParams(planar_homography=bool(kw.pop("planar_homography")))
+    if "min_contrast_range" in kw:
+        from gm_odometry.features import FeatureParams
+        try:
+            kw["features"] = FeatureParams(min_contrast_range=float(kw.pop("min_contrast_range")))
+        except (TypeError, ValueError) as exc:
+            raise OfflineError(f"--odometry-set min_contrast_range: {exc}") from exc
     try:
         OdometryParams(**kw)
     except (TypeError, ValueError) as exc:

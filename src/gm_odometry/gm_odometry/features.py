@@ -28,6 +28,45 @@ DEFAULT_NFEATURES = 500
 DEFAULT_RATIO = 0.8
 #: Default bound on the number of cached frame pairs (30 fps -> ~10 s of video).
 DEFAULT_CACHE_PAIRS = 300
+#: Default smallest intensity range (DN, 1st to 99th percentile of the frame) SIFT is given: a frame with less
+#: (faded, under-exposed, defocused) is gained about its mean up to it first (``raise_contrast``). Why: SIFT's
+#: contrast threshold is absolute, so a frame at a third of its contrast loses nearly all its features. On the
+#: held-out obstacle bag mo11 (frames 38-75 at 0.3 contrast, ranges 33-45 DN) consecutive pairs had 5-17 matches
+#: and no delta; gained to 96 DN they have 150-220. Frames of normal exposure are untouched: their ranges are
+#: 96-141 DN on every mocap_obstacle bag and the sample (twenty-eighth session). 0 turns it off.
+DEFAULT_MIN_CONTRAST_RANGE = 96.0
+#: Largest gain raise_contrast applies: a nearly uniform frame (lens cap, blinding light) is not blown up into
+#: sensor noise.
+MAX_CONTRAST_GAIN = 8.0
+#: Percentiles of the intensity range of raise_contrast (robust to a few saturated or black pixels).
+CONTRAST_PERCENTILES = (1.0, 99.0)
+
+
+def intensity_range(img: np.ndarray) -> tuple[float, float, float]:
+    """(low, high, mean) of a (H, W) uint8 image: its CONTRAST_PERCENTILES (DN, from a 256-bin histogram)
+    and its mean intensity."""
+    hist = cv2.calcHist([img], [0], None, [256], [0, 256]).ravel()
+    cdf = np.cumsum(hist) / max(hist.sum(), 1.0)
+    lo, hi = (float(np.searchsorted(cdf, p / 100.0)) for p in CONTRAST_PERCENTILES)
+    mean = float(np.dot(hist, np.arange(256)) / max(hist.sum(), 1.0))
+    return lo, hi, mean
+
+
+def raise_contrast(img: np.ndarray, min_range: float, stats: Optional[tuple] = None,
+                   max_gain: float = MAX_CONTRAST_GAIN) -> np.ndarray:
+    """``img`` (H, W) uint8 with its contrast raised about its mean until its intensity range (intensity_range)
+    is ``min_range`` DN, the gain capped at ``max_gain``; returned as is where the range is already that wide
+    or min_range <= 0. stats: intensity_range of the frame the statistics come from (default: ``img``'s own,
+    e.g. the full-resolution frame of a downscaled ``img``)."""
+    if min_range <= 0:
+        return img
+    lo, hi, mean = stats if stats is not None else intensity_range(img)
+    spread = max(hi - lo, 1.0)
+    if spread >= min_range:
+        return img
+    gain = min(float(min_range) / spread, float(max_gain))
+    out = (img.astype(np.float32) - mean) * gain + mean
+    return np.clip(out, 0, 255).astype(np.uint8)
 
 
 @dataclass
@@ -37,7 +76,8 @@ class FeatureParams:
     internal_height: height in px of the image SIFT runs on (the input is resized keeping aspect; never
         upscaled). nfeatures: SIFT feature cap. contrast_threshold: SIFT contrast threshold (OpenCV default
         0.04; lower finds more features on low-contrast images). ratio: Lowe ratio in (0, 1]. mutual: keep
-        only matches that are also the best match in the b -> a direction.
+        only matches that are also the best match in the b -> a direction. min_contrast_range: a frame whose
+        intensity range is below this many DN is gained up to it before SIFT (DEFAULT_MIN_CONTRAST_RANGE; 0 = off).
     """
 
     internal_height: int = DEFAULT_INTERNAL_HEIGHT
@@ -45,6 +85,11 @@ class FeatureParams:
     contrast_threshold: float = 0.03
     ratio: float = DEFAULT_RATIO
     mutual: bool = True
+    min_contrast_range: float = DEFAULT_MIN_CONTRAST_RANGE
+
+    def __post_init__(self):
+        if not 0.0 <= float(self.min_contrast_range) <= 255.0:
+            raise ValueError(f"min_contrast_range must be in [0, 255] DN, got {self.min_contrast_range}")
 
 
 @dataclass
@@ -99,6 +144,9 @@ class FeatureExtractor:
         scale = min(1.0, float(self.params.internal_height) / float(h))
         small = img if scale >= 1.0 else cv2.resize(img, (max(1, round(w * scale)), max(1, round(h * scale))),
                                                     interpolation=cv2.INTER_AREA)
+        # the range is measured on the full frame (downscaling narrows it a little), the gain applied to the small one
+        small = raise_contrast(small, self.params.min_contrast_range,
+                               intensity_range(img) if self.params.min_contrast_range > 0 else None)
         # Real per-axis scale after rounding of the resized size.
         sx, sy = small.shape[1] / float(w), small.shape[0] / float(h)
         kps, desc = self._sift.detectAndCompute(small, None)

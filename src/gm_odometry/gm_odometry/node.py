@@ -44,7 +44,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from .biased_ransac import RansacParams
-from .features import FeatureParams
+from .features import DEFAULT_MIN_CONTRAST_RANGE, FeatureParams
 from .image_decode import ImageDecodeError, decode_compressed, decode_image
 from .model_selection import SelectionParams
 from .focal_tracker import STREAM_CACHE_FUNDAMENTALS, FocalTracker
@@ -140,6 +140,10 @@ class OdometryNode(Node):
         dp("internal_height", 320, _int(64, 4096, "SIFT image height in px (input is downscaled, never up)"))
         dp("nfeatures", 500, _int(50, 20000, "SIFT feature cap per frame"))
         dp("contrast_threshold", 0.03, _float(0.001, 0.5, "SIFT contrast threshold"))
+        dp("min_contrast_range", DEFAULT_MIN_CONTRAST_RANGE, _float(0.0, 255.0, "a frame whose 1st-99th percentile "
+                                                                    "intensity range is below this (DN) is gained "
+                                                                    "up to it before SIFT (faded or dark stretches; "
+                                                                    "0 = off)"))
         dp("ratio", 0.8, _float(0.1, 1.0, "Lowe ratio test threshold"))
         dp("mutual", True, _str("keep only mutual best matches"))
         dp("ransac_max_iterations", 512, _int(8, 100000, "max minimal-sample hypotheses per model"))
@@ -198,7 +202,7 @@ class OdometryNode(Node):
         self._frame_id = g("camera_frame_id")
         params = OdometryParams(
             features=FeatureParams(g("internal_height"), g("nfeatures"), g("contrast_threshold"), g("ratio"),
-                                   g("mutual")),
+                                   g("mutual"), float(g("min_contrast_range"))),
             ransac=RansacParams(threshold_px=g("ransac_threshold_px"), max_iterations=g("ransac_max_iterations"),
                                 min_iterations=g("ransac_min_iterations"), confidence=g("ransac_confidence"),
                                 lo_iterations=g("lo_iterations"), s_rt=g("s_rt"), seed=g("seed"),
