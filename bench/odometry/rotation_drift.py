@@ -37,6 +37,7 @@ from gm_eval.score import CAMERA_INFO_TOPIC, GT_CAMERA_TOPIC  # noqa: E402
 from gm_odometry.image_decode import decode_compressed  # noqa: E402
 from gm_odometry.model_selection import MODEL_FUNDAMENTAL, MODEL_HOMOGRAPHY, MODEL_NAMES  # noqa: E402
 from gm_odometry.biased_ransac import RansacParams  # noqa: E402
+from gm_odometry.features import DEFAULT_MIN_CONTRAST_RANGE, FeatureParams  # noqa: E402
 from gm_odometry.odometry import OdometryParams, VisualOdometry  # noqa: E402
 from gm_odometry.wide_rotation import DEFAULT_ROTATION_SPAN, DEFAULT_WIDE_MODEL, WIDE_MODELS  # noqa: E402
 
@@ -69,13 +70,15 @@ def rotation_vector_deg(R: np.ndarray) -> np.ndarray:
 
 
 def bag_rotation_errors(bag: str, rotation_span: int = DEFAULT_ROTATION_SPAN,
-                        wide_model: str = DEFAULT_WIDE_MODEL, planar_homography: bool = False) -> dict:
+                        wide_model: str = DEFAULT_WIDE_MODEL, planar_homography: bool = False,
+                        min_contrast_range: float = DEFAULT_MIN_CONTRAST_RANGE) -> dict:
     """Per-pair rotation errors of the unbiased odometry on one bag (module docstring); rotation_span and
     wide_model as OdometryParams (span 1: consecutive pairs only, the odometry before the twelfth session),
-    planar_homography as RansacParams."""
+    planar_homography as RansacParams, min_contrast_range as FeatureParams."""
     R_wc, centres = ground_truth_poses(bag)
     vo = VisualOdometry(OdometryParams(rotation_span=rotation_span, wide_model=wide_model,
-                                       ransac=RansacParams(planar_homography=planar_homography)))
+                                       ransac=RansacParams(planar_homography=planar_homography),
+                                       features=FeatureParams(min_contrast_range=min_contrast_range)))
     vo.set_focal(true_focal_px(bag))
     pairs = []
     with BagReader(bag) as r:
@@ -138,16 +141,20 @@ def main(argv=None) -> int:
                     help="which model of the wide pair gives its rotation (gm_odometry.wide_rotation)")
     ap.add_argument("--planar-homography", action="store_true",
                     help="read homographies that are not rotations as the floor seen by a translating camera")
+    ap.add_argument("--min-contrast-range", type=float, default=DEFAULT_MIN_CONTRAST_RANGE,
+                    help="gain frames whose intensity range is below this (DN) before SIFT (0 = off)")
     a = ap.parse_args(argv)
     cv2.setNumThreads(1)
-    results = [bag_rotation_errors(b, a.rotation_span, a.wide_model, a.planar_homography) for b in a.bag]
+    results = [bag_rotation_errors(b, a.rotation_span, a.wide_model, a.planar_homography, a.min_contrast_range)
+               for b in a.bag]
     table = markdown(results)
     print(table)
     if a.out:
         out = Path(a.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         cmd = (f"python bench/odometry/rotation_drift.py --rotation-span {a.rotation_span} --wide-model {a.wide_model} "
-               + ("--planar-homography " if a.planar_homography else "") + " ".join(f"--bag {b}" for b in a.bag))
+               + ("--planar-homography " if a.planar_homography else "")
+               + f"--min-contrast-range {a.min_contrast_range:g} " + " ".join(f"--bag {b}" for b in a.bag))
         out.write_text(f"`{cmd}`\n\n{table}\n")
         out.with_suffix(".json").write_text(json.dumps(results, indent=1))
     return 0
