@@ -328,7 +328,9 @@ def test_observed_contacts_mark_the_planted_foot_of_the_walk(model):
 
 def test_observed_contacts_keep_the_planted_foot_still(model):
     """With the observed stance foot in a strong skating term the estimate's planted foot slides less.
-    Both runs start from the same guess (stance_rule pinned), so only the skating term's contacts differ."""
+    Both runs start from the same guess (stance_rule pinned), so only the skating term's contacts differ. L_P is
+    held at the weight the test was written with (w_pose 100): at the default 300 the local pose holds the feet
+    more and the effect is smaller (1.71 -> 1.40 cm/frame, twenty-eighth session)."""
     from gm_estimator.estimator.losses import FOOT_JOINTS
 
     scene = walk_scene(45, seed=3)
@@ -336,7 +338,7 @@ def test_observed_contacts_keep_the_planted_foot_still(model):
     slides = []
     for observed in (False, True):
         opt, state, odo, _ = _window(model, scene, observed_contacts=observed, stance_rule="hip_motion",
-                                     w_skate=1000.0)
+                                     w_skate=1000.0, w_pose=100.0)
         torch.manual_seed(0)
         r = opt.optimise(state, 80, odo)
         feet = r.joints[:, list(FOOT_JOINTS)].numpy()

@@ -58,7 +58,9 @@ class EstimatorConfig:
     w_rep: float = 1.0
     # 40 -> 100 (eleventh session): MPJPE dev d1-d10 38.1 -> 35.4 mm, held out h1-h10 40.4 -> 36.5 (subject 76.5 -> 74.3);
     # the held-out four 90-degree bags are mixed (complete flat 52.5 -> 46.4, obstacle 86.5 -> 92.2 mm); 200: dev subject 71.7
-    w_pose: float = 100.0
+    # 100 -> 300 (twenty-eighth session): held-out obstacle walks mo1-mo15 subject 133.1 -> 101.1 mm (11 of 15 better;
+    # mo4 583.6 -> 170.0), MPJPE 56.8 -> 54.1 (12 of 15); mocap m1-m14 in docs/ESTIMATOR_LOG.md
+    w_pose: float = 300.0
     w_shape: float = 0.01
     shape_bound: float = 0.0
     w_prior: float = 0.03
