@@ -8,7 +8,7 @@ from typing import Optional
 
 import numpy as np
 
-from .eight_point import hartley_normalise, project_to_so3
+from .eight_point import hartley_normalise, project_to_so3, rays
 
 _EPS = 1e-12
 _SINGULAR_REL_DET = 1e-12  # |det H| below this x max|H_ij|^3: H is singular (rank < 3)
@@ -107,9 +107,7 @@ def planar_rotation_from_homography(H: np.ndarray, C: np.ndarray, pts_a: np.ndar
     if s[2] <= 0 or s[0] / s[2] - 1.0 < min_excess or len(pts_a) < 4:
         return R_rot, False
     n_sol, Rs, _, normals = cv2.decomposeHomographyMat(np.asarray(H, np.float64), np.asarray(C, np.float64))
-    Cinv = np.linalg.inv(C)
-    ray_a = np.c_[pts_a, np.ones(len(pts_a))] @ Cinv.T
-    ray_b = np.c_[pts_b, np.ones(len(pts_b))] @ Cinv.T
+    ray_a, ray_b = rays(pts_a, C), rays(pts_b, C)
     cos_min = np.cos(np.radians(max_tilt_deg))
     best, best_up = None, cos_min
     for i in range(n_sol):
