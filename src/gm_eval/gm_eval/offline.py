@@ -258,10 +258,14 @@ def _config(variant: str, sets) -> EstimatorConfig:
 ODOMETRY_SETTABLE = ("rotation_span", "wide_weight", "max_disagreement_deg", "wide_model", "planar_homography",
                      "min_contrast_range")
 """OdometryParams fields ``--odometry-set`` may override (the odometry node's parameters of the same names;
-planar_homography is RansacParams', min_contrast_range FeatureParams')."""
+the fields of ODOMETRY_NESTED live in a sub-parameter of OdometryParams)."""
+ODOMETRY_NESTED = {"planar_homography": "ransac", "min_contrast_range": "features"}
+"""Settable fields that belong to a sub-parameter of OdometryParams: field -> that sub-parameter's name."""
 
 
 def _odometry_params(sets) -> dict:
+    import dataclasses
+
     from gm_odometry.odometry import OdometryParams
 
     kw = {}
@@ -272,16 +276,12 @@ def _odometry_params(sets) -> dict:
         if k not in ODOMETRY_SETTABLE:
             raise OfflineError(f"--odometry-set {k}: not settable (one of {', '.join(ODOMETRY_SETTABLE)})")
         kw[k] = yaml.safe_load(v)
-    if "planar_homography" in kw:
-        from gm_odometry.biased_ransac import RansacParams
-        kw["ransac"] = RansacParams(planar_homography=bool(kw.pop("planar_homography")))
-    if "min_contrast_range" in kw:
-        from gm_odometry.features import FeatureParams
-        try:
-            kw["features"] = FeatureParams(min_contrast_range=float(kw.pop("min_contrast_range")))
-        except (TypeError, ValueError) as exc:
-            raise OfflineError(f"--odometry-set min_contrast_range: {exc}") from exc
+    defaults = OdometryParams()
     try:
+        for sub in set(ODOMETRY_NESTED.values()):
+            fields = {k: kw.pop(k) for k, owner in ODOMETRY_NESTED.items() if owner == sub and k in kw}
+            if fields:
+                kw[sub] = dataclasses.replace(getattr(defaults, sub), **fields)
         OdometryParams(**kw)
     except (TypeError, ValueError) as exc:
         raise OfflineError(f"--odometry-set: {exc}") from exc
