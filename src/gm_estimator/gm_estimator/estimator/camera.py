@@ -31,6 +31,43 @@ def project(points_world: torch.Tensor, R_wc: torch.Tensor, centre: torch.Tensor
     return uv, z
 
 
+MIN_LIFT_LANDMARKS = 4
+"""Landmarks with 2D and 3D confidence needed to place a frame's pose in depth."""
+
+
+def lift_hip_position(keypoints: torch.Tensor, keypoint_conf: torch.Tensor, local3d: torch.Tensor,
+                      local3d_conf: torch.Tensor, focal_px: float | torch.Tensor,
+                      image_size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Where the detector's hip-centred local pose reprojects best onto its 2D keypoints, per frame.
+
+    keypoints (T, 33, 2) px; local3d (T, 33, 3) m, hip-centred, camera axes; confidences (T, 33); focal_px
+    scalar. Each landmark with position tau + l must project to its pixel (u, v): f (tau_x + l_x) =
+    u (tau_z + l_z), and the same in y, linear in the mid-hip position tau. Weighted (sqrt(c_2D c_3D))
+    least squares over the landmarks, solved through its 3x3 normal equations, batched over frames.
+    Returns tau (T, 3) m camera coordinates and ok (T,) bool: at least MIN_LIFT_LANDMARKS landmarks and
+    the pose in front of the camera (tau is zero where not ok). Not differentiated (inputs are data).
+    """
+    w_img, h_img = image_size
+    u = keypoints[..., 0] - 0.5 * w_img
+    v = keypoints[..., 1] - 0.5 * h_img
+    w = (keypoint_conf * local3d_conf).clamp(min=0.0)  # row weight sqrt(c c), squared in the normal equations
+    f = torch.as_tensor(focal_px, dtype=keypoints.dtype)
+    lx, ly, lz = local3d.unbind(-1)
+    zero = torch.zeros_like(u)
+    # rows (x then y): [f, 0, -u] tau = u l_z - f l_x ; [0, f, -v] tau = v l_z - f l_y
+    ax = torch.stack([f.expand_as(u), zero, -u], -1)
+    ay = torch.stack([zero, f.expand_as(v), -v], -1)
+    bx, by = u * lz - f * lx, v * lz - f * ly
+    ata = torch.einsum("tn,tni,tnj->tij", w, ax, ax) + torch.einsum("tn,tni,tnj->tij", w, ay, ay)
+    atb = torch.einsum("tn,tni,tn->ti", w, ax, bx) + torch.einsum("tn,tni,tn->ti", w, ay, by)
+    enough = (w > 0).sum(-1) >= MIN_LIFT_LANDMARKS
+    eye = torch.eye(3, dtype=ata.dtype).expand_as(ata)
+    ata = torch.where(enough[:, None, None], ata, eye)
+    tau = torch.linalg.solve(ata, torch.where(enough[:, None], atb, torch.zeros_like(atb)))
+    ok = enough & (tau[:, 2] > 0)
+    return torch.where(ok[:, None], tau, torch.zeros_like(tau)), ok
+
+
 def relative_motion(R_wc: torch.Tensor, centre: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Consecutive deltas of a path (T poses) in the CameraDelta convention p_b = R_ba p_a + t_ba.
 

@@ -61,6 +61,8 @@ class EstimatorConfig:
     # 100 -> 300 (twenty-eighth session): held-out obstacle walks mo1-mo15 subject 133.1 -> 101.1 mm (11 of 15 better;
     # mo4 583.6 -> 170.0), MPJPE 56.8 -> 54.1 (12 of 15); mocap m1-m14 in docs/ESTIMATOR_LOG.md
     w_pose: float = 300.0
+    w_lifted_depth: float = 0.0
+    lifted_depth_robust: float = 0.1
     w_shape: float = 0.01
     shape_bound: float = 0.0
     w_prior: float = 0.03
@@ -164,6 +166,8 @@ class EstimatorConfig:
             raise ValueError(f"schedule {self.schedule!r}: one of {', '.join(SCHEDULES)}")
         if self.fixed_camera and len(tuple(self.camera_pose)) != 7:
             raise ValueError("camera_pose needs 7 numbers (x, y, z, qx, qy, qz, qw)")
+        if not self.lifted_depth_robust > 0:
+            raise ValueError(f"lifted_depth_robust must be > 0, got {self.lifted_depth_robust}")
         if self.shape_bound < 0:
             raise ValueError(f"shape_bound must be >= 0 (0 = unbounded), got {self.shape_bound}")
         if self.focal_px < 0:
@@ -257,6 +261,11 @@ DESCRIPTIONS: dict[str, str] = {
                        "(with lr_decay_fraction > 0)",
     "w_rep": "weight of L_rep, robust reprojection (eq. 5.15)",
     "w_pose": "weight of L_P, local 3D pose (eq. 5.17, joint form), per m^2",
+    "w_lifted_depth": "weight of the mid-hip's depth against the depth at which the detector's local 3D pose "
+                      "reprojects onto its 2D keypoints at the current focal (robust, per frame): the local pose "
+                      "has metric proportions, so this holds the person's distance where a body with folded, "
+                      "unobserved spine and neck bones could come closer and shrink (0 = off)",
+    "lifted_depth_robust": "scale of w_lifted_depth's Geman-McClure kernel on log(depth / lifted depth)",
     "w_shape": "weight of L_B, body shape (eq. 5.18)",
     "w_prior": "weight of the latents' -log prior per latent dim",
     "w_skate": "weight of the contact foot velocity term, per (m/frame)^2",

@@ -30,6 +30,7 @@ from ..body.keypoints import blazepose_from_skeleton
 from ..body.rotations import matrix_to_rot6d, rot6d_to_matrix, rot_z
 from ..body.skeleton import DEFAULT_HEIGHT_M, SkeletonModel
 from ..body.topology import BLAZEPOSE_INDEX, NUM_JOINTS
+from .camera import lift_hip_position
 from .losses import second_difference
 
 _B = BLAZEPOSE_INDEX
@@ -38,8 +39,6 @@ L_SHO, R_SHO = _B["left_shoulder"], _B["right_shoulder"]
 L_ANK, R_ANK = _B["left_ankle"], _B["right_ankle"]
 FOOT_LANDMARKS = ((_B["left_heel"], _B["left_foot_index"]), (_B["right_heel"], _B["right_foot_index"]))
 
-MIN_LIFT_LANDMARKS = 4
-"""Landmarks with 2D and 3D confidence needed to place a frame's pose in depth."""
 STANCE_RULES = ("lower_foot", "hip_motion")
 """How ``stance_foot_camera_path`` picks the stance foot (its docstring)."""
 STANCE_SMOOTH_FRAMES = 9
@@ -61,33 +60,15 @@ IK_SMOOTH_WEIGHT = 1.0
 def lift_translation(keypoints: np.ndarray, keypoint_conf: np.ndarray, local3d: np.ndarray,
                      local3d_conf: np.ndarray, focal_px: float, image_size: tuple[int, int]
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Mid-hip position in camera coordinates per frame.
+    """Mid-hip position in camera coordinates per frame (``camera.lift_hip_position``).
 
     keypoints (T, 33, 2) px, local3d (T, 33, 3) m hip-centred camera axes, confidences (T, 33).
     Returns tau (T, 3) m and ok (T,) bool; frames without enough landmarks are interpolated from their
     neighbours (ok False; all-False windows get a pose 3 m in front of the camera).
     """
-    T = keypoints.shape[0]
-    cx, cy = 0.5 * image_size[0], 0.5 * image_size[1]
-    f = float(focal_px)
-    tau = np.zeros((T, 3))
-    ok = np.zeros(T, bool)
-    for t in range(T):
-        w = np.sqrt(keypoint_conf[t] * local3d_conf[t])
-        m = w > 0
-        if m.sum() < MIN_LIFT_LANDMARKS:
-            continue
-        u, v = keypoints[t, m, 0] - cx, keypoints[t, m, 1] - cy
-        lx, ly, lz = local3d[t, m, 0], local3d[t, m, 1], local3d[t, m, 2]
-        n = int(m.sum())
-        A = np.zeros((2 * n, 3))
-        b = np.zeros(2 * n)
-        A[:n, 0], A[:n, 2], b[:n] = f, -u, u * lz - f * lx
-        A[n:, 1], A[n:, 2], b[n:] = f, -v, v * lz - f * ly
-        ww = np.concatenate([w[m], w[m]])
-        sol, *_ = np.linalg.lstsq(A * ww[:, None], b * ww, rcond=None)
-        if sol[2] > 0:
-            tau[t], ok[t] = sol, True
+    data = [torch.as_tensor(np.asarray(a), dtype=torch.float64) for a in (keypoints, keypoint_conf, local3d, local3d_conf)]
+    tau_t, ok_t = lift_hip_position(*data, float(focal_px), image_size)
+    tau, ok = tau_t.numpy(), ok_t.numpy()
     return _fill(tau, ok, default=np.array([0.0, 0.0, 3.0])), ok
 
 

@@ -61,6 +61,22 @@ def local_pose_loss(landmarks_w: torch.Tensor, R_wc: torch.Tensor, centre: torch
     return (d2 * conf).sum() / conf.sum().clamp(min=1e-6)
 
 
+def lifted_depth_loss(landmarks_w: torch.Tensor, R_wc: torch.Tensor, centre: torch.Tensor,
+                      lifted_depth: torch.Tensor, valid: torch.Tensor, robust: float) -> torch.Tensor:
+    """The model's mid-hip depth against ``lifted_depth`` (camera.lift_hip_position's tau_z: where the
+    detector's local pose, which has metric proportions, reprojects onto the 2D keypoints).
+
+    landmarks_w (T, 33, 3) m; lifted_depth (T,) m; valid (T,) bool. Geman-McClure of log(z / z_lifted)
+    with scale ``robust`` (unitless), mean over valid frames; 0 if none.
+    """
+    pc = to_camera(landmarks_w[:, [L_HIP, R_HIP]], R_wc, centre).mean(1)
+    z = pc[:, 2].clamp(min=MIN_DEPTH_M)
+    r2 = torch.log(z / lifted_depth.clamp(min=MIN_DEPTH_M)).square()
+    rho = r2 / (r2 + robust ** 2)
+    n = valid.sum()
+    return (rho * valid).sum() / n.clamp(min=1) if bool(n > 0) else rho.sum() * 0.0
+
+
 def shape_loss(beta: torch.Tensor) -> torch.Tensor:
     """L_B (eq. 5.18): the body shape towards the target (the mean body; the height-normalised
     shape space has no detector estimate of beta here). Mean square of the coefficients."""

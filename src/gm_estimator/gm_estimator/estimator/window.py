@@ -25,7 +25,7 @@ from ..cvae.rollout import default_skeleton, encode_tracking, rollout
 from ..geometry import focal_from_vfov
 from . import initialisation as init
 from . import losses as L
-from .camera import chain_rotations, gravity_aligned_rotation, relative_motion
+from .camera import chain_rotations, gravity_aligned_rotation, lift_hip_position, relative_motion
 from .config import EstimatorConfig
 from .ground_memory import MERGE_FACTOR
 from .observations import OdometryDelta, WindowObservations
@@ -397,6 +397,10 @@ class WindowOptimizer:
         scale = cfg.robust_scale * (ROBUST_START_FACTOR ** (1.0 - anneal))
         terms["rep"], px = L.reprojection_loss(lm, R_wc, s.centre, f_px, obs.image_size, kp, kc, scale)
         terms["pose"] = L.local_pose_loss(lm, R_wc, s.centre, l3, lc)
+        if cfg.w_lifted_depth > 0:
+            with torch.no_grad():  # the data's depth at the current focal; the focal is not moved through it
+                tau, ok = lift_hip_position(kp, kc, l3, lc, f_px.detach(), obs.image_size)
+            terms["lifted_depth"] = L.lifted_depth_loss(lm, R_wc, s.centre, tau[:, 2], ok, cfg.lifted_depth_robust)
         terms["shape"] = L.shape_loss(s.beta)
         terms["prior"] = L.prior_loss(r.prior_nll[0], self.model.config.latent)
         contact = L.contact_weights(j, r.contact_prob[0], cfg.fps, cfg.kinematic_contacts)
@@ -420,7 +424,7 @@ class WindowOptimizer:
                 s.ground_target = L.assign_ground_levels(j, s.ground_levels, MERGE_FACTOR * cfg.ground_memory_robust_m)
             terms["ground_memory"] = L.ground_memory_loss(j, contact, *s.ground_target, cfg.ground_memory_robust_m,
                                                           cfg.ground_memory_kernel, cfg.ground_memory_moves)
-        w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
+        w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "lifted_depth": cfg.w_lifted_depth, "shape": cfg.w_shape, "prior": cfg.w_prior, "skate": cfg.w_skate,
              "camera_smooth": cfg.w_camera_smooth, "root_smooth": cfg.w_root_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap,
              "overlap_orientation": cfg.w_overlap_orientation, "step_plane": cfg.w_step_plane,
              "support": cfg.w_support, "ground_memory": cfg.w_ground_memory}
