@@ -60,16 +60,19 @@ def _core_delta(d) -> OdometryDelta:
 
 def refinement_summary(reports) -> dict:
     """Per-window means of the 5.5.2 loop (table 5.2's "iterations to converge"): odometry round trips,
-    the share of windows whose paths agreed, Adam iterations and seconds per window. ``reports``:
-    SlidingWindowEstimator.reports (WindowReport)."""
+    the share of windows whose paths agreed, Adam iterations and seconds per window; how many windows had the long
+    first pass (cold, or a lost guess) and each window's guess miss (m). ``reports``: SlidingWindowEstimator.reports
+    (WindowReport)."""
     if not reports:
         return {"refinements_per_window": None, "converged_fraction": None, "iterations_per_window": None,
-                "seconds_per_window": None}
+                "seconds_per_window": None, "long_first_passes": 0, "guess_miss_m": []}
     n = len(reports)
     return {"refinements_per_window": round(sum(r.refinements for r in reports) / n, 2),
             "converged_fraction": round(sum(bool(r.converged) for r in reports) / n, 3),
             "iterations_per_window": round(sum(r.iterations for r in reports) / n, 1),
-            "seconds_per_window": round(sum(r.seconds for r in reports) / n, 3)}
+            "seconds_per_window": round(sum(r.seconds for r in reports) / n, 3),
+            "long_first_passes": sum(bool(r.long_first_pass) for r in reports),
+            "guess_miss_m": [round(float(r.guess_miss_m), 3) for r in reports]}
 
 
 def usable_focal(fe) -> bool:

@@ -49,6 +49,7 @@ class EstimatorConfig:
     iterations: int = 240
     refine_iterations: int = 80
     cold_start_factor: float = 2.0
+    lost_guess_m: float = 0.0
     lr: float = 0.02
     camera_lr: float = 0.01
     focal_lr: float = 0.01
@@ -156,6 +157,8 @@ class EstimatorConfig:
     def __post_init__(self):
         if self.window_frames < 4:
             raise ValueError(f"window_frames must be >= 4, got {self.window_frames}")
+        if self.lost_guess_m < 0:
+            raise ValueError(f"lost_guess_m must be >= 0 (0 = never), got {self.lost_guess_m}")
         if not self.cold_start_factor >= 1.0:
             raise ValueError(f"cold_start_factor must be >= 1, got {self.cold_start_factor}")
         if self.cold_focal_wait_frames < 0:
@@ -249,6 +252,10 @@ DESCRIPTIONS: dict[str, str] = {
                    "when the focal length is known or observed_contacts is on, else lower_foot)",
     "iterations": "Adam iterations of the first pass over a window",
     "refine_iterations": "Adam iterations after each odometry answer (5.5.2)",
+    "lost_guess_m": "a warm window whose initial latents, decoded, run further than this from its initial guess "
+                    "(RMS over joints and frames, m) gets a cold window's first pass (cold_start_factor x "
+                    "iterations): the encoding lost the guess, so the window starts no nearer than a cold one "
+                    "(0 = never)",
     "cold_start_factor": "first-pass iterations of a window with no previous window to start from (the first "
                          "one, or after a restart), as a multiple of iterations: it starts from the IK fit and a "
                          "default camera, not from a converged neighbour",

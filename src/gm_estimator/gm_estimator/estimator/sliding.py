@@ -93,6 +93,8 @@ class WindowReport:
     losses: dict = field(default_factory=dict)
     rotation_agreement_deg: float = float("nan")
     translation_agreement_deg: float = float("nan")
+    guess_miss_m: float = float("nan")  # RMS distance of the initial latents' chain from the initial guess
+    long_first_pass: bool = False  # a cold window, or a warm one whose encoding lost its guess (lost_guess_m)
 
 
 FOCAL_PRIOR_MAX_REL_STD = 0.5
@@ -276,8 +278,11 @@ class SlidingWindowEstimator:
             self.ground_memory.clear()
         levels = self.ground_memory.heights() if cfg.w_ground_memory > 0 else None
         state = self.optimizer.initialise(obs, odo, prev, offset, ground_levels=levels)
-        # A cold window starts from the IK fit and a default camera, not from a converged neighbour.
-        first_pass = round(cfg.cold_start_factor * cfg.iterations) if prev is None else cfg.iterations
+        # A cold window starts from the IK fit and a default camera, not from a converged neighbour; a warm one whose
+        # latents' chain runs far off its guess (a fast step down, mocap mo4) starts no better.
+        lost = cfg.lost_guess_m > 0 and state.guess_miss_m > cfg.lost_guess_m
+        long_pass = prev is None or lost
+        first_pass = round(cfg.cold_start_factor * cfg.iterations) if long_pass else cfg.iterations
         result = self.optimizer.optimise(state, first_pass, odo, 0.0)
         if self.emit_first_pass is not None:
             for idx in range(max(self.pending_from, start), start + length):
@@ -309,7 +314,7 @@ class SlidingWindowEstimator:
         rep = WindowReport(self.window_id, length, result.iterations, result.seconds, iteration, converged, status,
                            result.losses,
                            agreement.rotation_deg if agreement else float("nan"),
-                           agreement.translation_deg if agreement else float("nan"))
+                           agreement.translation_deg if agreement else float("nan"), state.guess_miss_m, long_pass)
         self.reports.append(rep)
         self.on_window(rep)
         end_final = start + (length if last else cfg.stride_frames)

@@ -196,6 +196,7 @@ class WindowState:
     prev_centre: Optional[torch.Tensor] = None   # (n, 3)
     prev_R_wc: Optional[torch.Tensor] = None     # (n, 3, 3)
     guess_joints: Optional[torch.Tensor] = None  # (T, 24, 3) the initial guess the first iterations fit
+    guess_miss_m: float = 0.0  # RMS distance (m) of the initial latents' decoded joints from guess_joints
     ground_levels: Optional[torch.Tensor] = None  # (L,) m world z, remembered ground levels (ground_memory.py)
     ground_target: Optional[tuple] = None  # (target (T, 2) m, on_level (T, 2) bool): losses.assign_ground_levels
     iterations: int = 0
@@ -344,6 +345,9 @@ class WindowOptimizer:
             sc[torch.arange(1, T), torch.as_tensor(st_idx)] = 1.0  # the pair (t-1, t) is scored at frame t
             state.stance_contact = sc
         state.guess_joints = joints[0].clone()
+        with torch.no_grad():  # how well the encoding tracks the guess: a lost one needs a longer first pass
+            chain = rollout(self.model, x0, ini, z, fixed_ground=cfg.fixed_ground, beta=beta, skeleton=self.skeleton)
+            state.guess_miss_m = float((chain.joints[0] - joints[0]).square().sum(-1).mean().sqrt())
         if ground_levels is not None and len(ground_levels):
             state.ground_levels = torch.as_tensor(np.asarray(ground_levels), dtype=torch.float32)
         if n_keep:
