@@ -50,6 +50,8 @@ class EstimatorConfig:
     refine_iterations: int = 80
     cold_start_factor: float = 2.0
     lost_guess_m: float = 0.0
+    extend_tolerance: float = 0.0
+    extend_max_factor: float = 2.0
     lr: float = 0.02
     camera_lr: float = 0.01
     focal_lr: float = 0.01
@@ -157,6 +159,10 @@ class EstimatorConfig:
     def __post_init__(self):
         if self.window_frames < 4:
             raise ValueError(f"window_frames must be >= 4, got {self.window_frames}")
+        if self.extend_tolerance < 0:
+            raise ValueError(f"extend_tolerance must be >= 0 (0 = off), got {self.extend_tolerance}")
+        if not self.extend_max_factor >= 1.0:
+            raise ValueError(f"extend_max_factor must be >= 1, got {self.extend_max_factor}")
         if self.lost_guess_m < 0:
             raise ValueError(f"lost_guess_m must be >= 0 (0 = never), got {self.lost_guess_m}")
         if not self.cold_start_factor >= 1.0:
@@ -256,6 +262,10 @@ DESCRIPTIONS: dict[str, str] = {
                     "(RMS over joints and frames, m) gets a cold window's first pass (cold_start_factor x "
                     "iterations): the encoding lost the guess, so the window starts no nearer than a cold one "
                     "(0 = never)",
+    "extend_tolerance": "a window's first pass goes on, a sixth of its iterations at a time, while the last such "
+                        "chunk still lowered the objective by more than this fraction (0 = a fixed first pass)",
+    "extend_max_factor": "most iterations an extended first pass (extend_tolerance) may take, as a multiple of "
+                         "its planned iterations",
     "cold_start_factor": "first-pass iterations of a window with no previous window to start from (the first "
                          "one, or after a restart), as a multiple of iterations: it starts from the IK fit and a "
                          "default camera, not from a converged neighbour",

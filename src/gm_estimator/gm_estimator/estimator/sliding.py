@@ -97,6 +97,8 @@ class WindowReport:
     long_first_pass: bool = False  # a cold window, or a warm one whose encoding lost its guess (lost_guess_m)
 
 
+EXTEND_CHUNK_FRACTION = 1.0 / 6.0
+"""Length of one extension of a first pass (``extend_tolerance``), as a fraction of its iterations (40 of 240)."""
 FOCAL_PRIOR_MAX_REL_STD = 0.5
 FOCAL_PRIOR_MIN_PAIRS = 5
 WEAK_FOCAL_PRIOR_MIN_PAIRS = 2
@@ -283,7 +285,7 @@ class SlidingWindowEstimator:
         lost = cfg.lost_guess_m > 0 and state.guess_miss_m > cfg.lost_guess_m
         long_pass = prev is None or lost
         first_pass = round(cfg.cold_start_factor * cfg.iterations) if long_pass else cfg.iterations
-        result = self.optimizer.optimise(state, first_pass, odo, 0.0)
+        result = self._first_pass(state, first_pass, odo)
         if self.emit_first_pass is not None:
             for idx in range(max(self.pending_from, start), start + length):
                 e = self._frame_estimate(self.frames[idx], self._sample(result, idx - start), 0, False)
@@ -325,6 +327,23 @@ class SlidingWindowEstimator:
         self.prev_meta = (iteration, converged)
         self.restart = False
         self._trim(end_final)
+
+    def _first_pass(self, state, iterations: int, odo) -> WindowResult:
+        """The window's first optimisation pass: ``iterations`` Adam steps, then (``extend_tolerance`` > 0) more
+        chunks of EXTEND_CHUNK_FRACTION x iterations while the last chunk still lowered the objective by more than
+        that fraction, up to ``extend_max_factor`` x iterations in all."""
+        cfg = self.config
+        chunk = max(1, round(EXTEND_CHUNK_FRACTION * iterations))
+        if cfg.extend_tolerance <= 0 or iterations <= chunk:
+            return self.optimizer.optimise(state, iterations, odo, 0.0)
+        before = self.optimizer.optimise(state, iterations - chunk, odo, 0.0).losses["total"]
+        result = self.optimizer.optimise(state, chunk, odo, 0.0)
+        done, most = iterations, round(cfg.extend_max_factor * iterations)
+        while done + chunk <= most and before - result.losses["total"] > cfg.extend_tolerance * abs(before):
+            before = result.losses["total"]
+            result = self.optimizer.optimise(state, chunk, odo, 0.0)
+            done += chunk
+        return result
 
     def _remember_ground(self, result: WindowResult, first: int, end: int) -> None:
         """The planted feet of the result's frames [first, end) (those emitted as final) into the ground memory."""
