@@ -42,6 +42,7 @@ def _first_passes(model, lost_guess_m: float = 0.0, **kw):
     frames, _, _ = walk_scene(28, seed=3)
     kw.setdefault("iterations", ITERATIONS)
     kw.setdefault("cold_start_factor", COLD_FACTOR)
+    kw.setdefault("extend_tolerance", 0.0)  # fixed-length passes unless a test asks for extensions
     cfg = EstimatorConfig.for_variant("cvae", window_frames=16, stride_frames=8, cold_focal_wait_frames=0,
                                       lost_guess_m=lost_guess_m, **kw)
     reports = []

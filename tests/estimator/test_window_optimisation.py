@@ -127,7 +127,7 @@ def test_a_cold_window_gets_a_longer_first_pass_than_a_warm_started_one(model):
     """Only the first window starts from the IK fit and a default camera; the ones after it are warm-started."""
     frames, deltas, _ = walk_scene(24, seed=1)
     _, reports, _ = _run_sliding(model, frames, deltas, variant="cvae", window_frames=12, stride_frames=8,
-                                 iterations=3, cold_start_factor=2.0)
+                                 iterations=3, cold_start_factor=2.0, extend_tolerance=0.0)  # fixed-length passes
     assert [r.iterations for r in reports[:2]] == [6, 3]
 
 
@@ -137,7 +137,8 @@ def _cold_start_with_focal_prior(model, prior_at, focal_px: float, rel_std: floa
     first frame's estimate, the estimator, the image height in px)."""
     frames, deltas, _ = walk_scene(30, seed=1)
     cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=12, stride_frames=8, iterations=1,
-                                      refine_iterations=0, max_refinements=0, cold_focal_wait_frames=6)
+                                      refine_iterations=0, max_refinements=0, cold_focal_wait_frames=6,
+                                      extend_tolerance=0.0)  # the focal must stay near its start: no extra steps
     out = []
     est = SlidingWindowEstimator(model, cfg, None, out.append, None)
     for d in deltas:

@@ -16,7 +16,8 @@ nodes, late starters and restarts (docs/CONVENTIONS.md: frame_index first, stamp
 
 Live estimator settings (LIVE_ESTIMATOR; each can be changed with --set gm_estimator.PARAM=VALUE):
 windows of 24 frames with stride 20 and 6 + 2 iterations (one odometry round trip) instead of
-45 / 30 and 60 + 3 x 20 (offline a cold window's first pass is doubled, live it is not), a provisional per-frame estimate on arrival (non-final, window_id 0),
+45 / 30 and 240 + 3 x 80 (offline a cold window's first pass is doubled and any first pass goes on while it
+still converges, live neither), a provisional per-frame estimate on arrival (non-final, window_id 0),
 non-final estimates after each window's first pass, frames older than 1 s dropped when the
 optimisation is behind (counted), gaps of up to 4 frames filled, longer ones restart the chain.
 What they cost in accuracy is measured in the issue-10 report (bench/soak/README.md).
@@ -51,6 +52,8 @@ LIVE_ESTIMATOR = {
     # A doubled first pass after every chain restart made the live chain fall further behind (1-min soak:
     # optimised p50 1.94 s and 49 % of frames with factor 2, 1.56 s and 64 % with 1).
     "cold_start_factor": 1.0,
+    # Nor may a first pass grow while it converges (the offline extend_tolerance): fixed 6 steps, fixed latency.
+    "extend_tolerance": 0.0,
     # Live output must not wait a second for the focal self-calibration (replays do: gm-run).
     "cold_focal_wait_frames": 0,
     "odometry_timeout_s": 1.0, "delta_wait_s": 0.3, "flush_idle_s": 1.0, "shutdown_timeout_s": 30.0,

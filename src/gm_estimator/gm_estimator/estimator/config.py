@@ -50,7 +50,10 @@ class EstimatorConfig:
     refine_iterations: int = 80
     cold_start_factor: float = 2.0
     lost_guess_m: float = 0.0
-    extend_tolerance: float = 0.0
+    # 0 -> 0.02 (twenty-ninth session; windows were stopped unconverged, and on mo4 the body folded): mocap_obstacle
+    # mo1-mo15 subject 101.1 -> 93.3 mm, MPJPE 54.1 -> 38.9 (better on 15 of 15); mocap m1-m14 flat / obstacle subject
+    # 28.3 / 92.0 -> 29.6 / 79.7, MPJPE 27.8 / 42.9 -> 26.8 / 34.5; Adam steps per window +20 % (docs/ESTIMATOR_LOG.md)
+    extend_tolerance: float = 0.02
     extend_max_factor: float = 2.0
     lr: float = 0.02
     camera_lr: float = 0.01
