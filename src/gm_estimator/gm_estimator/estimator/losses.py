@@ -73,8 +73,7 @@ def lifted_depth_loss(landmarks_w: torch.Tensor, R_wc: torch.Tensor, centre: tor
     z = pc[:, 2].clamp(min=MIN_DEPTH_M)
     r2 = torch.log(z / lifted_depth.clamp(min=MIN_DEPTH_M)).square()
     rho = r2 / (r2 + robust ** 2)
-    n = valid.sum()
-    return (rho * valid).sum() / n.clamp(min=1) if bool(n > 0) else rho.sum() * 0.0
+    return (rho * valid).sum() / valid.sum().clamp(min=1)
 
 
 def shape_loss(beta: torch.Tensor) -> torch.Tensor:
