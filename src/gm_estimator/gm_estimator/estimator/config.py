@@ -70,6 +70,7 @@ class EstimatorConfig:
     w_lifted_depth: float = 0.0
     lifted_depth_robust: float = 0.1
     w_shape: float = 0.01
+    shape_from_local_pose: bool = False
     shape_bound: float = 0.0
     w_prior: float = 0.03
     w_skate: float = 1000.0  # dev d1-d10 with the camera-level term, 200 / 1000: subject 75.6 / 68.2 mm
@@ -287,6 +288,9 @@ DESCRIPTIONS: dict[str, str] = {
                       "unobserved spine and neck bones could come closer and shrink (0 = off)",
     "lifted_depth_robust": "scale of w_lifted_depth's Geman-McClure kernel on log(depth / lifted depth)",
     "w_shape": "weight of L_B, body shape (eq. 5.18)",
+    "shape_from_local_pose": "L_B's target is the body shape the detector's local 3D pose implies (its bone and "
+                             "trunk proportions over every frame so far, shape_target.py), and the first window starts "
+                             "from it; off: the mean body",
     "w_prior": "weight of the latents' -log prior per latent dim",
     "w_skate": "weight of the contact foot velocity term, per (m/frame)^2",
     "w_step_plane": "weight of L_S, step planes (eq. 5.13), per m",

@@ -76,10 +76,11 @@ def lifted_depth_loss(landmarks_w: torch.Tensor, R_wc: torch.Tensor, centre: tor
     return (rho * valid).sum() / valid.sum().clamp(min=1)
 
 
-def shape_loss(beta: torch.Tensor) -> torch.Tensor:
-    """L_B (eq. 5.18): the body shape towards the target (the mean body; the height-normalised
-    shape space has no detector estimate of beta here). Mean square of the coefficients."""
-    return beta.square().mean()
+def shape_loss(beta: torch.Tensor, target: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """L_B (eq. 5.18): the body shape (1, K) towards the target (K,): the shape the detector's local
+    pose implies (shape_target.py), or the mean body (zeros) without one. Mean square of the difference
+    (the thesis' L1 would pull at full strength however close the shape already is)."""
+    return (beta if target is None else beta - target).square().mean()
 
 
 def prior_loss(prior_nll: torch.Tensor, latent_size: int) -> torch.Tensor:

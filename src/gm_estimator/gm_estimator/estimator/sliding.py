@@ -30,6 +30,7 @@ from .config import EstimatorConfig
 from .ground_memory import GroundMemory
 from .observations import FrameObservation, OdometryDelta, WindowObservations, unit_or_none
 from .refinement import BiasSchedule, path_agreement
+from .shape_target import ShapeTarget
 from .window import WindowOdometry, WindowOptimizer, WindowResult
 
 MIN_DETECTED_FRAMES = 5
@@ -165,6 +166,7 @@ class SlidingWindowEstimator:
         self.reports: list[WindowReport] = []
         self.focal_prior_weak = False  # the focal prior rests on too few pairs (set_focal_prior)
         self.ground_memory = GroundMemory(config.ground_memory_robust_m, config.ground_memory_s * config.fps)
+        self.shape_target = ShapeTarget(self.optimizer.skeleton)
 
     def set_focal_prior(self, focal_px: float, rel_std: float, pairs_used: int = FOCAL_PRIOR_MIN_PAIRS) -> None:
         """Odometry's focal self-calibration from ``pairs_used`` frame pairs: the next windows start from it
@@ -192,6 +194,8 @@ class SlidingWindowEstimator:
         if self.frames and frame.frame_index <= self.frames[-1].frame_index:
             raise ValueError(f"frame {frame.frame_index} after {self.frames[-1].frame_index}: frames must increase")
         self.frames.append(frame)
+        if frame.person_detected:
+            self.shape_target.add(frame.local3d, frame.local3d_conf)
         while self._window_ready():
             self._run_window(self._window_start(), self.config.window_frames)
 
@@ -234,6 +238,7 @@ class SlidingWindowEstimator:
         self.frames.clear()
         self.deltas.clear()
         self.ground_ups.clear()
+        self.shape_target.reset()  # the next input may show another person
         self.prev = None
         self.pending_from = self.prev_start = 0
 
@@ -279,6 +284,7 @@ class SlidingWindowEstimator:
         if prev is None:  # a cold window starts a new world: the ground remembered in the old one does not apply
             self.ground_memory.clear()
         levels = self.ground_memory.heights() if cfg.w_ground_memory > 0 else None
+        self.optimizer.shape_target = self.shape_target.beta() if cfg.shape_from_local_pose else None
         state = self.optimizer.initialise(obs, odo, prev, offset, ground_levels=levels)
         # A cold window starts from the IK fit and a default camera, not from a converged neighbour; a warm one whose
         # latents' chain runs far off its guess (a fast step down, mocap mo4) starts no better.

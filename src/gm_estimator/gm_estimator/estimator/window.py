@@ -248,6 +248,9 @@ class WindowOptimizer:
         self.skeleton = skeleton or default_skeleton()
         # (focal_px, rel_std) self-calibrated by odometry, or None (set by SlidingWindowEstimator)
         self.focal_prior: Optional[tuple[float, float]] = None
+        # (K,) L_B's target from the detector's local pose (shape_target.py), or None: the mean body
+        # (set by SlidingWindowEstimator when shape_from_local_pose is on)
+        self.shape_target: Optional[torch.Tensor] = None
         for p in model.parameters():
             p.requires_grad_(False)
 
@@ -276,6 +279,14 @@ class WindowOptimizer:
             tau, _ = init.lift_translation(obs.keypoints, obs.keypoint_conf, obs.local3d, obs.local3d_conf, f_px,
                                            obs.image_size)
             n_keep = 0 if prev is None else min(prev.joints.shape[0] - prev_offset, T)
+            if prev is not None:
+                beta = prev.beta[None].clone()
+            elif self.shape_target is not None:
+                beta = self.shape_target.reshape(1, -1).clone()
+            else:
+                beta = self.skeleton.zero_beta(1)
+            # Before shape_from_local_pose the guess's IK always used the mean body; kept so where it is off.
+            ik_beta = beta if self.shape_target is not None else None
             R_wc = torch.zeros(T, 3, 3)
             if cfg.fixed_camera:  # HuMoR's setting: a static camera with a given extrinsic
                 R_fix, c_fix = _fixed_camera_pose(cfg.camera_pose)
@@ -308,10 +319,10 @@ class WindowOptimizer:
             conf_fit = obs.keypoint_conf[fitted] * obs.detected[fitted, None]
             if n_keep:  # warm start from the kept frames' last pose: fewer IK steps (the fixed cost of a window)
                 start_fit = init.warm_start_fit(prev.local_rot[prev_offset + n_keep - 1], lm_w[fitted])
-                fit = init.fit_skeleton(lm_w[fitted], conf_fit, self.skeleton, iterations=init.IK_WARM_ITERATIONS,
-                                        init=start_fit)
+                fit = init.fit_skeleton(lm_w[fitted], conf_fit, self.skeleton, beta=ik_beta,
+                                        iterations=init.IK_WARM_ITERATIONS, init=start_fit)
             else:
-                fit = init.fit_skeleton(lm_w[fitted], conf_fit, self.skeleton)
+                fit = init.fit_skeleton(lm_w[fitted], conf_fit, self.skeleton, beta=ik_beta)
             local_rot, root_trans = fit.local_rot, fit.root_trans
             if seam:
                 # The guess of the last kept frame is off the optimised root by what the optimisation corrected
@@ -326,7 +337,6 @@ class WindowOptimizer:
             if n_keep:
                 local_rot = torch.cat([prev.local_rot[prev_offset:prev_offset + n_keep], local_rot])
                 root_trans = torch.cat([prev.root_trans[prev_offset:prev_offset + n_keep], root_trans])
-            beta = prev.beta[None].clone() if prev is not None else self.skeleton.zero_beta(1)
             joints, _ = self.skeleton.forward_kinematics(beta, local_rot[None], root_trans[None])
             st = ego.egocentrize(local_rot[None, :, 0], root_trans[None], local_rot[None], joints, fps=cfg.fps,
                                  fixed_ground=cfg.fixed_ground)
@@ -405,7 +415,7 @@ class WindowOptimizer:
             with torch.no_grad():  # the data's depth at the current focal; the focal is not moved through it
                 tau, ok = lift_hip_position(kp, kc, l3, lc, f_px.detach(), obs.image_size)
             terms["lifted_depth"] = L.lifted_depth_loss(lm, R_wc, s.centre, tau[:, 2], ok, cfg.lifted_depth_robust)
-        terms["shape"] = L.shape_loss(s.beta)
+        terms["shape"] = L.shape_loss(s.beta, self.shape_target)
         terms["prior"] = L.prior_loss(r.prior_nll[0], self.model.config.latent)
         contact = L.contact_weights(j, r.contact_prob[0], cfg.fps, cfg.kinematic_contacts)
         skate_contact = contact if s.stance_contact is None else torch.maximum(contact, s.stance_contact)
