@@ -70,7 +70,10 @@ class EstimatorConfig:
     w_lifted_depth: float = 0.0
     lifted_depth_robust: float = 0.1
     w_shape: float = 0.01
-    shape_from_local_pose: bool = False
+    # thirtieth session: mo1-mo15 subject 93.3 -> 92.4 mm, MPJPE 38.9 -> 32.7 (12 of 15 better); mocap m1-m14 flat
+    # 29.6 -> 27.1, obstacle 79.7 -> 92.7, MPJPE 27.9 -> 26.5; procedural dev d1-d10 35.3 -> 36.5, MPJPE 24.7 -> 24.8;
+    # held-out h1-h10 (confirmation) 41.3 -> 39.1, MPJPE 26.4 -> 26.9
+    shape_from_local_pose: bool = True
     shape_bound: float = 0.0
     w_prior: float = 0.03
     w_skate: float = 1000.0  # dev d1-d10 with the camera-level term, 200 / 1000: subject 75.6 / 68.2 mm

@@ -18,6 +18,7 @@ metric: the ratios carry the shape, the scale is the subject's size, which the e
 """
 from __future__ import annotations
 
+import copy
 from collections import deque
 from typing import Optional
 
@@ -126,7 +127,9 @@ def fit_shape_to_distances(skeleton: SkeletonModel, distances_m: np.ndarray,
     for _ in range(SHAPE_FIT_ITERATIONS):
         r = residuals(p)
         J = torch.autograd.functional.jacobian(residuals, p)
-        step = torch.linalg.lstsq(J, -r[:, None]).solution[:, 0]
+        # Normal equations of a (K + 1)-unknown problem: small, and free of LAPACK's thread-dependent rounding,
+        # so that gm-estimate stays deterministic (its test runs twice and compares).
+        step = torch.linalg.solve(J.T @ J, -(J.T @ r))
         p = p + step
         if float(step.abs().max()) < SHAPE_FIT_TOLERANCE:
             break
@@ -143,7 +146,10 @@ class ShapeTarget:
 
     def __init__(self, skeleton: SkeletonModel, min_frames: int = MIN_TARGET_FRAMES,
                  min_pairs: int = MIN_TARGET_PAIRS):
-        self.skeleton = skeleton
+        # The fit runs in float64 on its own copy of the skeleton: its coefficients then agree to the last float32
+        # digit from run to run (float32 fits differed in the 7th digit between processes, which the window
+        # optimisation amplified).
+        self.skeleton = copy.deepcopy(skeleton).double()
         self.min_frames = int(min_frames)
         self.min_pairs = int(min_pairs)
         self._rows: deque = deque(maxlen=MAX_TARGET_FRAMES)
