@@ -408,6 +408,30 @@ def test_a_warm_window_guess_continues_the_kept_frames_root(model):
     assert on < 3.0 * elsewhere, (on, elsewhere)
 
 
+def _warm_guess_root(model, **kw) -> np.ndarray:
+    """(30, 3) root of a warm window's initial guess (15 frames kept from the previous window), m."""
+    frames, deltas, _ = walk_scene(45, seed=4)
+    torch.manual_seed(0)
+    opt = WindowOptimizer(model, EstimatorConfig.for_variant("cvae_ransac", window_frames=30, stride_frames=15, **kw))
+    first = WindowObservations.stack(frames[:30])
+    odo1 = WindowOdometry.from_deltas(first.frame_indices, deltas)
+    prev = opt.optimise(opt.initialise(first, odo1), 20, odo1)
+    second = WindowObservations.stack(frames[15:45])
+    return opt.initialise(second, WindowOdometry.from_deltas(second.frame_indices, deltas), prev, 15).guess_joints[:, 0].numpy()
+
+
+def test_a_faded_seam_offset_starts_at_the_kept_root_and_ends_where_the_detections_put_the_body(model):
+    """``seam_offset_fade``: the offset that continues the kept root falls linearly to zero over the new frames."""
+    moved = _warm_guess_root(model, continue_kept_root=True)
+    faded = _warm_guess_root(model, continue_kept_root=True, seam_offset_fade=True)
+    np.testing.assert_allclose(faded[:15], moved[:15])  # the kept frames are the previous window's
+    # moved = detections' root + offset, faded = detections' root + offset * (1 - (k + 1) / 15) at new frame k
+    removed = moved[15:] - faded[15:]
+    offset = removed[-1]
+    assert np.linalg.norm(offset) > 0.01  # the previous window did move its root away from its guess
+    np.testing.assert_allclose(removed, offset * (np.arange(1, 16) / 15.0)[:, None], atol=1e-5)
+
+
 def test_root_smoothness_term_is_zero_for_steady_motion_and_grows_with_jitter():
     from gm_estimator.estimator.losses import root_smoothness_loss
 

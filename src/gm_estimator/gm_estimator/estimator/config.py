@@ -41,6 +41,7 @@ class EstimatorConfig:
     up_lean_deg: float = 2.5
     stance_rule: str = "auto"
     continue_kept_root: bool = True
+    seam_offset_fade: bool = False
     # optimisation
     # dev d1-d10: 60/20 -> 90/30 lowered subject error 105 -> 93 mm at ~1.1x the time (fifth session); 90/30 ->
     # 120/40 lowered it 68.9 -> 63.7 mm and MPJPE 39.2 -> 35.9 mm at 1.33x the Adam steps (ninth session); 120/40 ->
@@ -261,6 +262,9 @@ DESCRIPTIONS: dict[str, str] = {
     "continue_kept_root": "a warm window's initial guess of its new frames is moved by the offset between the guess "
                           "and the optimised root at the last frame it keeps from the previous window (no jump at "
                           "the seam)",
+    "seam_offset_fade": "with continue_kept_root, the offset fades linearly from the seam to zero at the window's "
+                        "last frame, so the new frames end where the detections put them (the offset is the previous "
+                        "window's departure from its data, mostly in depth); off: the whole guess moves by it",
     "stance_rule": "how the initial camera path picks the stance foot: lower_foot, hip_motion, or auto (hip_motion "
                    "when the focal length is known or observed_contacts is on, else lower_foot)",
     "iterations": "Adam iterations of the first pass over a window",

@@ -328,7 +328,11 @@ class WindowOptimizer:
                 # The guess of the last kept frame is off the optimised root by what the optimisation corrected
                 # there; the new frames' guess gets the same correction, so the window does not start with a jump
                 # at the seam, which the optimisation kept (27-104 mm on the mocap bags, log, twentieth session).
-                root_trans = root_trans[1:] + (prev.root_trans[prev_offset + n_keep - 1] - root_trans[0])
+                offset = prev.root_trans[prev_offset + n_keep - 1] - root_trans[0]
+                if cfg.seam_offset_fade:  # 1 at the seam, 0 at the window's last frame
+                    n_new = root_trans.shape[0] - 1
+                    offset = offset * torch.linspace(1.0, 0.0, n_new + 1)[1:, None]
+                root_trans = root_trans[1:] + offset
                 local_rot = local_rot[1:]
         else:
             local_rot = torch.zeros(0, 24, 3, 3)
