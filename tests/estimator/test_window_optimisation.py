@@ -327,6 +327,27 @@ def test_observed_contacts_mark_the_planted_foot_of_the_walk(model):
     assert plain.stance_contact is None
 
 
+def test_an_observed_contact_margin_leaves_out_the_frames_whose_feet_move_alike(model):
+    """``observed_contact_margin_mps``: where the two feet move back against the hips at nearly the same speed
+    (double support, a turn, standing) neither is marked; in single support the planted foot still is."""
+    scene = walk_scene(45, seed=3)
+    _, every, _, truth = _window(model, scene, observed_contacts=True)
+    _, gated, _, _ = _window(model, scene, observed_contacts=True, observed_contact_margin_mps=0.5)
+    _, none, _, _ = _window(model, scene, observed_contacts=True, observed_contact_margin_mps=10.0)
+    assert float(none.stance_contact.sum()) == 0.0  # no walk moves its feet 10 m/s apart
+    kept = gated.stance_contact.numpy()
+    assert (kept <= every.stance_contact.numpy()).all()  # the gate only removes marks
+    assert 0 < kept[1:].sum() < 44
+    single = _true_single_support(truth)
+    frames = single.any(1) & (kept.sum(1) > 0)
+    assert frames.sum() >= 10 and (kept[frames] * single[frames]).sum(1).mean() >= 0.8
+
+
+def test_a_negative_observed_contact_margin_is_refused():
+    with pytest.raises(ValueError, match="observed_contact_margin_mps"):
+        EstimatorConfig(observed_contact_margin_mps=-0.1)
+
+
 def test_observed_contacts_keep_the_planted_foot_still(model):
     """With the observed stance foot in a strong skating term the estimate's planted foot slides less.
     Both runs start from the same guess (stance_rule pinned), so only the skating term's contacts differ. L_P is

@@ -144,6 +144,7 @@ class EstimatorConfig:
     guess_iterations: int = 30
     robust_scale: float = 0.05
     kinematic_contacts: bool = True
+    observed_contact_margin_mps: float = 0.0
     observed_contacts: bool = True  # dev d1-d10 (w_skate 200, hip_motion): subject 90.3 -> 81.8 mm, camera 54.2 -> 49.3
     # iterative refinement with odometry (5.5.2)
     schedule: str = "linear"
@@ -169,6 +170,8 @@ class EstimatorConfig:
             raise ValueError(f"window_frames must be >= 4, got {self.window_frames}")
         if self.extend_tolerance < 0:
             raise ValueError(f"extend_tolerance must be >= 0 (0 = off), got {self.extend_tolerance}")
+        if not self.observed_contact_margin_mps >= 0.0:
+            raise ValueError(f"observed_contact_margin_mps must be >= 0 (0 = off), got {self.observed_contact_margin_mps}")
         if not self.extend_max_factor >= 1.0:
             raise ValueError(f"extend_max_factor must be >= 1, got {self.extend_max_factor}")
         if self.lost_guess_m < 0:
@@ -365,6 +368,9 @@ DESCRIPTIONS: dict[str, str] = {
                            "its pose unchanged by this term)",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
     "kinematic_contacts": "contacts for the skating term and L_S also from the estimate's slow feet, not only the cVAE head",
+    "observed_contact_margin_mps": "observed_contacts holds a foot only where the two feet's backward speeds against "
+                                   "the hips differ by at least this (m/s): in a turn or while standing the rule "
+                                   "cannot tell the stance foot from the swing foot (0 = every frame)",
     "observed_contacts": "the skating term also holds still the stance foot the detections show (the foot moving "
                          "back against the hips, initialisation.stance_foot_by_hip_motion): the cVAE's contact head "
                          "rarely fires on the optimised motion, and its jittery feet are rarely slow enough to count",

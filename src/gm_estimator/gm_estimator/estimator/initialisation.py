@@ -183,9 +183,16 @@ def stance_foot_by_hip_motion(landmarks_cam: np.ndarray, R_wc: np.ndarray) -> np
     up; the body faces away from its right-to-left hip vector turned by -90 deg about z).
     landmarks_cam (T, 33, 3) camera coordinates; R_wc (T, 3, 3).
     """
-    T = landmarks_cam.shape[0]
-    if T < 2:
+    if landmarks_cam.shape[0] < 2:
         return np.zeros(0, int)
+    return np.argmax(feet_backwards_motion(landmarks_cam, R_wc), axis=1)
+
+
+def feet_backwards_motion(landmarks_cam: np.ndarray, R_wc: np.ndarray) -> np.ndarray:
+    """(T - 1, 2) m per frame: how far each foot (left, right) moves backwards against the hips along the
+    body's facing direction between frames t and t + 1 (:func:`stance_foot_by_hip_motion`'s measure). In a
+    walk the stance foot's is about +speed / fps and the swing foot's about -speed / fps."""
+    T = landmarks_cam.shape[0]
     feet = _foot_positions(landmarks_cam)
     hips = 0.5 * (landmarks_cam[:, L_HIP] + landmarks_cam[:, R_HIP])
     rel = np.einsum("tij,tfj->tfi", R_wc, feet - hips[:, None])
@@ -193,8 +200,7 @@ def stance_foot_by_hip_motion(landmarks_cam: np.ndarray, R_wc: np.ndarray) -> np
     forward = np.cross(left, np.array([0.0, 0.0, 1.0]))
     forward[:, 2] = 0.0
     forward /= np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
-    backwards_speed = -np.einsum("tfi,ti->tf", rel[1:] - rel[:-1], forward[:-1])
-    return np.argmax(backwards_speed, axis=1)
+    return -np.einsum("tfi,ti->tf", rel[1:] - rel[:-1], forward[:-1])
 
 
 @dataclass

@@ -354,9 +354,13 @@ class WindowOptimizer:
             root6=matrix_to_rot6d(local_rot[None, 0, 0]).clone(), root_t=root_trans[None, 0].clone(),
             local6=matrix_to_rot6d(local_rot[None, 0, 1:]).clone(), beta=beta.clone())
         if cfg.observed_contacts and T > 1:
-            st_idx = init.stance_foot_by_hip_motion(pc, R_np)
+            back = init.feet_backwards_motion(pc, R_np)
+            st_idx = np.argmax(back, axis=1)
             sc = torch.zeros(T, 2)
             sc[torch.arange(1, T), torch.as_tensor(st_idx)] = 1.0  # the pair (t-1, t) is scored at frame t
+            if cfg.observed_contact_margin_mps > 0:  # turning or standing: the feet do not tell stance from swing
+                clear = (back.max(1) - back.min(1)) * cfg.fps >= cfg.observed_contact_margin_mps
+                sc[1:] *= torch.as_tensor(clear, dtype=torch.float32)[:, None]
             state.stance_contact = sc
         state.guess_joints = joints[0].clone()
         with torch.no_grad():  # how well the encoding tracks the guess: a lost one needs a longer first pass
