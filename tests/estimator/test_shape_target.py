@@ -110,3 +110,14 @@ def test_a_cold_window_starts_from_the_target_and_a_warm_one_from_its_predecesso
     opt.shape_target = TRUE_BETA[0]
     s = opt.initialise(WindowObservations.stack(frames))
     assert torch.equal(s.beta.detach(), TRUE_BETA)
+
+
+def test_a_pair_never_seen_confidently_is_left_out_and_the_rest_still_fit(skeleton):
+    target = ShapeTarget(skeleton)
+    conf = np.ones(33)
+    conf[BLAZEPOSE_INDEX["left_ear"]] = 0.0  # no ear: the ears-above-shoulders pair is never measured
+    for x in _walking_local_poses(skeleton, MIN_TARGET_FRAMES, noise_m=0.0):
+        target.add(x, conf)
+    d = target.median_distances()
+    assert np.isnan(d[-1]) and np.isfinite(d[:-1]).all()
+    assert target.beta() is not None

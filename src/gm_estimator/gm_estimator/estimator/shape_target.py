@@ -175,8 +175,9 @@ class ShapeTarget:
             return np.full(len(SHAPE_PAIRS), np.nan)
         a = np.stack(self._rows)
         counts = np.isfinite(a).sum(0)
-        with np.errstate(all="ignore"):
-            med = np.nanmedian(np.where(np.isfinite(a), a, np.nan), axis=0) if np.isfinite(a).any() else a[0]
+        med = np.full(a.shape[1], np.nan)
+        seen = counts > 0  # nanmedian warns on a column without a value
+        med[seen] = np.nanmedian(a[:, seen], axis=0)
         return np.where(counts >= self.min_frames, med, np.nan)
 
     def beta(self) -> Optional[torch.Tensor]:
