@@ -404,17 +404,7 @@ def test_the_rotation_only_camera_prior_applies_to_windows_without_parallax(mode
 def _seam_jump_m(model, continue_kept_root: bool) -> tuple[float, float]:
     """(jump at the seam, median jump elsewhere), m: the change of the root's step across the first new frame of
     a warm window's initial guess (15 frames kept from the previous window), and elsewhere in the new frames."""
-    frames, deltas, _ = walk_scene(45, seed=4)
-    torch.manual_seed(0)
-    cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=30, stride_frames=15,
-                                      continue_kept_root=continue_kept_root)
-    opt = WindowOptimizer(model, cfg)
-    first = WindowObservations.stack(frames[:30])
-    odo1 = WindowOdometry.from_deltas(first.frame_indices, deltas)
-    prev = opt.optimise(opt.initialise(first, odo1), 60, odo1)
-    second = WindowObservations.stack(frames[15:45])
-    state = opt.initialise(second, WindowOdometry.from_deltas(second.frame_indices, deltas), prev, 15)
-    root = state.guess_joints[:, 0].numpy()
+    root = _warm_guess_root(model, 60, continue_kept_root=continue_kept_root)
     jump = lambda k: float(np.linalg.norm((root[k + 1] - root[k]) - (root[k] - root[k - 1])))  # noqa: E731
     return jump(14), float(np.median([jump(k) for k in range(16, 28)]))
 
@@ -429,14 +419,15 @@ def test_a_warm_window_guess_continues_the_kept_frames_root(model):
     assert on < 3.0 * elsewhere, (on, elsewhere)
 
 
-def _warm_guess_root(model, **kw) -> np.ndarray:
-    """(30, 3) root of a warm window's initial guess (15 frames kept from the previous window), m."""
+def _warm_guess_root(model, first_iterations: int = 20, **kw) -> np.ndarray:
+    """(30, 3) root of a warm window's initial guess (15 frames kept from the previous window, which had
+    ``first_iterations`` Adam steps), m."""
     frames, deltas, _ = walk_scene(45, seed=4)
     torch.manual_seed(0)
     opt = WindowOptimizer(model, EstimatorConfig.for_variant("cvae_ransac", window_frames=30, stride_frames=15, **kw))
     first = WindowObservations.stack(frames[:30])
     odo1 = WindowOdometry.from_deltas(first.frame_indices, deltas)
-    prev = opt.optimise(opt.initialise(first, odo1), 20, odo1)
+    prev = opt.optimise(opt.initialise(first, odo1), first_iterations, odo1)
     second = WindowObservations.stack(frames[15:45])
     return opt.initialise(second, WindowOdometry.from_deltas(second.frame_indices, deltas), prev, 15).guess_joints[:, 0].numpy()
 

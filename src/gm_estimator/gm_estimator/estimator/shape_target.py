@@ -19,10 +19,9 @@ metric: the ratios carry the shape, the scale is the subject's size, which the e
 from __future__ import annotations
 
 import copy
+import math
 from collections import deque
 from typing import Optional
-
-import math
 
 import numpy as np
 import torch
