@@ -77,17 +77,3 @@ def test_a_first_pass_that_still_converges_goes_on_up_to_extend_max_factor(model
 def test_a_first_pass_that_no_longer_converges_stops_at_its_planned_length(model):
     passes = _first_passes(model, iterations=12, cold_start_factor=1.0, extend_tolerance=0.99, extend_max_factor=3.0)
     assert [it for _, it in passes] == [12] * len(passes)
-
-
-def test_guess_fit_iterations_bring_the_initial_latents_closer_to_the_guess(model):
-    """``guess_fit_iterations`` (HuMoR's stage 2): latent-only Adam steps on the guess before the first pass start
-    the window nearer its guess than the tracking encoding alone; the initial state and the guess are unchanged."""
-    frames, _, _ = walk_scene(16, seed=3)
-    obs = WindowObservations.stack(frames)
-    cfg = dict(window_frames=16, stride_frames=8)
-    plain = WindowOptimizer(model, EstimatorConfig.for_variant("cvae", **cfg)).initialise(obs)
-    fitted = WindowOptimizer(model, EstimatorConfig.for_variant("cvae", guess_fit_iterations=20, **cfg)).initialise(obs)
-    torch.testing.assert_close(fitted.guess_joints, plain.guess_joints)
-    torch.testing.assert_close(fitted.x0, plain.x0)
-    assert fitted.guess_miss_m < 0.8 * plain.guess_miss_m, (plain.guess_miss_m, fitted.guess_miss_m)
-    assert fitted.z.requires_grad and fitted.z.is_leaf  # the first pass optimises the fitted latents

@@ -142,7 +142,6 @@ class EstimatorConfig:
     # subject 44.8 / 83.5 mm and dev MPJPE 27.8 -> 37.5 mm: the latents that lower the pelvis change the pose too
     ground_memory_moves: str = "feet"
     guess_iterations: int = 30
-    guess_fit_iterations: int = 0
     robust_scale: float = 0.05
     kinematic_contacts: bool = True
     observed_contact_margin_mps: float = 0.0
@@ -175,8 +174,6 @@ class EstimatorConfig:
             raise ValueError(f"observed_contact_margin_mps must be >= 0 (0 = off), got {self.observed_contact_margin_mps}")
         if not self.extend_max_factor >= 1.0:
             raise ValueError(f"extend_max_factor must be >= 1, got {self.extend_max_factor}")
-        if self.guess_fit_iterations < 0:
-            raise ValueError(f"guess_fit_iterations must be >= 0 (0 = off), got {self.guess_fit_iterations}")
         if self.lost_guess_m < 0:
             raise ValueError(f"lost_guess_m must be >= 0 (0 = never), got {self.lost_guess_m}")
         if not self.cold_start_factor >= 1.0:
@@ -370,9 +367,6 @@ DESCRIPTIONS: dict[str, str] = {
                            "bend) or root (the pelvis height, so the whole body comes down onto the level with "
                            "its pose unchanged by this term)",
     "guess_iterations": "iterations that also fit the initial guess (the latents start from its encoding)",
-    "guess_fit_iterations": "Adam steps that fit only the latents to the initial guess before the first pass "
-                            "(HuMoR's stage 2): the window starts where its guess is, not where the chained "
-                            "encoding of the guess drifted to (0 = off)",
     "kinematic_contacts": "contacts for the skating term and L_S also from the estimate's slow feet, not only the cVAE head",
     "observed_contact_margin_mps": "observed_contacts holds a foot only where the two feet's backward speeds against "
                                    "the hips differ by at least this (m/s): in a turn or while standing the rule "

@@ -68,7 +68,7 @@ _RANGES = {  # (low, high) for numeric parameters
     "up_lean_deg": (-MAX_UP_LEAN_DEG, MAX_UP_LEAN_DEG),
     "upright_lean_deg": (-MAX_UP_LEAN_DEG, MAX_UP_LEAN_DEG),
     "iterations": (0, 10000), "refine_iterations": (0, 10000), "cold_start_factor": (1.0, 100.0),
-    "lost_guess_m": (0.0, 100.0), "guess_fit_iterations": (0, 10000), "extend_tolerance": (0.0, 1.0), "extend_max_factor": (1.0, 100.0),
+    "lost_guess_m": (0.0, 100.0), "extend_tolerance": (0.0, 1.0), "extend_max_factor": (1.0, 100.0),
     "observed_contact_margin_mps": (0.0, 10.0),
     "max_refinements": (0, 100), "lr_decay_fraction": (0.0, 1.0), "lr_final_factor": (1e-3, 1.0),
     "cold_focal_wait_frames": (0, 600),

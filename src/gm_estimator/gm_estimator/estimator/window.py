@@ -363,11 +363,8 @@ class WindowOptimizer:
                 sc[1:] *= torch.as_tensor(clear, dtype=torch.float32)[:, None]
             state.stance_contact = sc
         state.guess_joints = joints[0].clone()
-        if cfg.guess_fit_iterations > 0 and T > 1:
-            state.z = self.fit_latents_to_guess(x0, ini, state.z, beta, state.guess_joints, cfg.guess_fit_iterations)
         with torch.no_grad():  # how well the encoding tracks the guess: a lost one needs a longer first pass
-            chain = rollout(self.model, x0, ini, state.z, fixed_ground=cfg.fixed_ground, beta=beta,
-                            skeleton=self.skeleton)
+            chain = rollout(self.model, x0, ini, z, fixed_ground=cfg.fixed_ground, beta=beta, skeleton=self.skeleton)
             state.guess_miss_m = float((chain.joints[0] - joints[0]).square().sum(-1).mean().sqrt())
         if ground_levels is not None and len(ground_levels):
             state.ground_levels = torch.as_tensor(np.asarray(ground_levels), dtype=torch.float32)
@@ -383,24 +380,6 @@ class WindowOptimizer:
         if cfg.focal_px > 0:
             state.log_f.requires_grad_(False)
         return state
-
-    def fit_latents_to_guess(self, x0: torch.Tensor, initial: ego.InitialState, z: torch.Tensor,
-                             beta: torch.Tensor, guess_joints: torch.Tensor, iterations: int) -> torch.Tensor:
-        """Latents (1, T-1, D) moved by ``iterations`` Adam steps (lr ``config.lr``) so that the chain they
-        decode from ``x0``/``initial`` (kept fixed) comes closer to ``guess_joints`` (T, 24, 3) m, world.
-
-        The tracking encoding steers each step back onto the guess, but its decoded chain can still end
-        0.4 m off in depth on a turn (mo8, thirtieth session); the main pass then settles in that basin."""
-        z = z.detach().clone().requires_grad_(True)
-        opt = torch.optim.Adam([z], lr=self.config.lr)
-        for _ in range(int(iterations)):
-            opt.zero_grad(set_to_none=True)
-            r = rollout(self.model, x0, initial, z, fixed_ground=self.config.fixed_ground, beta=beta,
-                        skeleton=self.skeleton)
-            loss = (r.joints[0] - guess_joints).square().sum(-1).mean()
-            loss.backward()
-            opt.step()
-        return z.detach().clone()
 
     @staticmethod
     def _params(s: WindowState) -> list[torch.Tensor]:
