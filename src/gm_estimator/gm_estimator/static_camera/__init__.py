@@ -24,8 +24,8 @@ API (``from gm_estimator.static_camera import ...``): :func:`load_static_camera_
 (``python -m gm_estimator.static_camera.train``), ``gm-eval-static-camera``
 (``python -m gm_estimator.static_camera.evaluate``). Weights and model card: ``static_camera/weights/``.
 """
-from .inference import (DEFAULT_WEIGHTS, MIN_LANDMARKS, ONLY_FC_WEIGHTS, NoDetectionsError, StaticCameraEstimate,
-                        load_static_camera_regressor, predict)
+from .inference import (DEFAULT_WEIGHTS, MIN_LANDMARKS, NO_POOL_WEIGHTS, ONLY_FC_WEIGHTS, NoDetectionsError,
+                        StaticCameraEstimate, load_static_camera_regressor, predict)
 
 __all__ = ["load_static_camera_regressor", "predict", "StaticCameraEstimate", "NoDetectionsError",
-           "DEFAULT_WEIGHTS", "ONLY_FC_WEIGHTS", "MIN_LANDMARKS"]
+           "DEFAULT_WEIGHTS", "ONLY_FC_WEIGHTS", "NO_POOL_WEIGHTS", "MIN_LANDMARKS"]

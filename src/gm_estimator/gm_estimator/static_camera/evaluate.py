@@ -29,7 +29,8 @@ import numpy as np
 import torch
 
 from .data import CameraRanges, SyntheticSequence, load_motion_clips, make_sequences
-from .inference import DEFAULT_WEIGHTS, ONLY_FC_WEIGHTS, StaticCameraEstimate, load_static_camera_regressor, predict
+from .inference import (DEFAULT_WEIGHTS, NO_POOL_WEIGHTS, ONLY_FC_WEIGHTS, StaticCameraEstimate,
+                        load_static_camera_regressor, predict)
 from .model import StaticCameraNet
 
 EVAL_SEED = 20240914
@@ -123,6 +124,8 @@ def main(argv=None) -> int:
     ap.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="full model (TCNN + global pooling)")
     ap.add_argument("--only-fc-weights", default=str(ONLY_FC_WEIGHTS),
                     help="the only-FC ablation; skipped when the file does not exist")
+    ap.add_argument("--no-pool-weights", default=str(NO_POOL_WEIGHTS),
+                    help="the TCNN-without-pooling ablation; skipped when the file does not exist")
     ap.add_argument("--out", default=None, help="folder for results.json / results.md")
     ap.add_argument("--sequences", type=int, default=DEFAULT_SEQUENCES, help="held-out-subject sequences")
     ap.add_argument("--train-sequences", type=int, default=DEFAULT_TRAIN_SEQUENCES,
@@ -143,7 +146,7 @@ def main(argv=None) -> int:
                                                    a.seed + 1, ranges=ranges, progress=not a.quiet)
     print(f"synthesised {sum(len(v) for v in data.values())} sequences in {time.time() - t0:.0f} s")
     models = {}
-    for path in (a.weights, a.only_fc_weights):
+    for path in (a.weights, a.only_fc_weights, a.no_pool_weights):
         if path and Path(path).exists():
             m = load_static_camera_regressor(path)
             models[f"{m.config.name} ({Path(path).name})"] = m

@@ -25,6 +25,8 @@ from .view import camera_pose, focal_px_from_fov, fov_from_focal_px
 WEIGHTS_DIR = Path(__file__).with_name("weights")
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "static_camera.pt"
 ONLY_FC_WEIGHTS = WEIGHTS_DIR / "static_camera_only_fc.pt"
+NO_POOL_WEIGHTS = WEIGHTS_DIR / "static_camera_no_pool.pt"
+"""Ablation: the TCNN without global pooling (table 4.2's "only FC" as its text describes it, 4.5.4)."""
 MIN_LANDMARKS = 8
 """A frame counts as detected when at least this many landmarks have confidence > 0 (the simulated
 detector's ``min_joints_in_image`` default, so the training data never held sparser frames)."""
@@ -143,4 +145,4 @@ def predict(model: StaticCameraNet, keypoints_px: np.ndarray, confidence: np.nda
 
 
 __all__ = ["load_static_camera_regressor", "predict", "StaticCameraEstimate", "NoDetectionsError", "raw_outputs",
-           "DEFAULT_WEIGHTS", "ONLY_FC_WEIGHTS", "MIN_LANDMARKS"]
+           "DEFAULT_WEIGHTS", "ONLY_FC_WEIGHTS", "NO_POOL_WEIGHTS", "MIN_LANDMARKS"]
