@@ -2,6 +2,7 @@
 tests/known_camera/test_static_known_mode.py: static_known): the synthetic stream, the streaming core run
 over it, keypoints published to the node, and the short static gm-synth bag run through gm-run."""
 import json
+from pathlib import Path
 import subprocess
 import sys
 import time
@@ -82,6 +83,11 @@ def gm_run(bag, tmp_path, mode):
                         "--mode", mode, "--set", "flush_idle_s=1.0", "--json", str(tmp_path / "s.json")],
                        capture_output=True, text=True, timeout=600, env=fresh_domain_env())
     assert r.returncode == 0, r.stderr[-3000:]
+    logs = {p.stem: p.read_text() for p in Path(f"{out}.logs").glob("*.log")}
+    # every node waited only for listeners the graph has (a wait for one it has not cost a static run 60 s)
+    assert "gm_player" in logs and "gm_simulated_detector" in logs, sorted(logs)
+    assert "no subscriber on" not in logs["gm_player"], logs["gm_player"][-2000:]
+    assert "downstream not all listening" not in logs["gm_simulated_detector"]
     summary = json.loads((tmp_path / "s.json").read_text())
     with BagReader(bag) as b:
         n = b.topics()["/camera/image/compressed"].count

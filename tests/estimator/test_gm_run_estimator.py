@@ -114,6 +114,21 @@ def test_gm_run_nodes_start_only_when_every_subscriber_of_their_output_listens(t
     assert ("gm_odometry" in nodes) == (variant != "cvae")
 
 
+@pytest.mark.parametrize("variant,mode", [("cvae", "cvae"), ("complete", "cvae"), (None, "static_unknown")])
+def test_gm_run_plays_the_images_only_where_a_node_reads_them(tiny_bag, tmp_path, variant, mode):
+    """The player waits for a subscriber on every topic it plays. With the simulated detector (which reads ground
+    truth) only the odometry reads the images: without it they are not played, or every such run waited the
+    player's whole 60 s; the ground-truth body, one per frame, paces the player then."""
+    from gm_eval.run import build_graph
+    spec = build_graph(str(tiny_bag), str(tmp_path / "out"), variant, "auto", mode=mode)
+    nodes = {n.name: n.params for n in spec.nodes}
+    player = nodes["gm_player"]
+    reads_images = "gm_odometry" in nodes
+    assert ("/camera/image/compressed" in player["topics"]) == reads_images
+    assert player["pace_source"] == ("/camera/image/compressed" if reads_images else "/gt/body")
+    assert player["pace_source"] in player["topics"]
+
+
 def test_offline_estimator_refuses_an_unknown_or_bad_odometry_setting(tiny_bag, complete_run, tmp_path):
     """gm-estimate --odometry-set takes the odometry's wide-rotation parameters (twelfth session) and nothing
     else; a bad value is refused before any work, with one line naming it."""

@@ -45,6 +45,26 @@ def test_node_subscribes_to_its_inputs_only_once_its_outputs_are_heard(module, o
         assert stop(proc) in (0, -2, 130)
 
 
+def test_a_detector_whose_pose3d_needs_fewer_listeners_subscribes_once_the_keypoints_are_heard():
+    """``wait_for_downstream_pose3d``: a static-camera estimator reads only the keypoints, so gm-run's static
+    graphs want one listener (the recorder) on pose3d. Wanting two there left the player idle for the 30-s
+    timeout (and 60 s of each static gm-run) before the detector subscribed."""
+    from gm_msgs.msg import Keypoints2D
+
+    proc = start_node("gm_detect.simulated_detector_node", {"wait_for_downstream": 1, "wait_for_downstream_pose3d": 0,
+                                                            "wait_for_downstream_s": 120.0})
+    try:
+        with SpinningNode("gm_test_listener") as sn:
+            assert wait_for(lambda: sn.node.count_publishers("/detections/keypoints2d") >= 1, 30)
+            time.sleep(HOLD_S)
+            assert sn.node.count_subscribers("/gt/body") == 0, "subscribed before its keypoints were heard"
+            sn.node.create_subscription(Keypoints2D, "/detections/keypoints2d", lambda _m: None, 10)
+            assert wait_for(lambda: sn.node.count_subscribers("/gt/body") >= 1, 30), \
+                "waited for pose3d listeners it was told it does not need"
+    finally:
+        assert stop(proc) in (0, -2, 130)
+
+
 def test_node_without_a_downstream_wait_subscribes_at_once():
     proc = start_node("gm_detect.simulated_detector_node")
     try:

@@ -42,7 +42,7 @@ from rclpy.qos import (HistoryPolicy, QoSProfile, ReliabilityPolicy, DurabilityP
 from sensor_msgs.msg import CompressedImage, Image
 
 from gm_estimator.diagnostics import Diagnostics
-from gm_estimator.ros_runtime import declare, declare_downstream_wait, run_main, subscribe_when_heard
+from gm_estimator.ros_runtime import declare, declare_detector_downstream_wait, run_main, subscribe_when_heard
 from gm_estimator.stamps import ns_from_stamp
 from gm_msgs.msg import Keypoints2D, LocalPose3D
 
@@ -165,7 +165,7 @@ class PoseDetectorNode(Node):
                 self._subs.append(self.create_subscription(CompressedImage, p["compressed_topic"],
                                                            cb_cmp, in_qos))
 
-        subscribe_when_heard(self, (self.pub_kp, self.pub_3d), *declare_downstream_wait(self), subscribe)
+        subscribe_when_heard(self, (self.pub_kp, self.pub_3d), *declare_detector_downstream_wait(self), subscribe)
         if not (p["image_topic"] or p["compressed_topic"]):
             self.get_logger().warning("both image_topic and compressed_topic are empty: idle")
         self.get_logger().info(

@@ -39,7 +39,7 @@ from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Header
 
 from gm_estimator.diagnostics import Diagnostics
-from gm_estimator.ros_runtime import declare, declare_downstream_wait, run_main, subscribe_when_heard
+from gm_estimator.ros_runtime import declare, declare_detector_downstream_wait, run_main, subscribe_when_heard
 from gm_estimator.stamps import ns_from_stamp
 from gm_msgs.msg import GroundTruthBody, Keypoints2D, LocalPose3D
 
@@ -145,7 +145,7 @@ class SimulatedDetectorNode(Node):
             self.create_subscription(PoseStamped, pose_topic, self._on_pose, qos)
             self.create_subscription(CameraInfo, info_topic, self._on_info, qos)
 
-        subscribe_when_heard(self, (self.pub_kp, self.pub_3d), *declare_downstream_wait(self), subscribe)
+        subscribe_when_heard(self, (self.pub_kp, self.pub_3d), *declare_detector_downstream_wait(self), subscribe)
         self.get_logger().warning(
             f"SIMULATED detector (reads ground truth): {self.core.name} -> {kp_topic}, {p3_topic}")
 

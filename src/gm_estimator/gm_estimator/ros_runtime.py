@@ -63,31 +63,48 @@ def declare_downstream_wait(node: Node) -> tuple[int, float]:
     return int(count), float(timeout_s)
 
 
-def subscribe_when_heard(node: Node, publishers, min_subscribers: int, timeout_s: float,
+def declare_detector_downstream_wait(node: Node) -> tuple[list[int], float]:
+    """`declare_downstream_wait` for a detector, whose outputs are (keypoints2d, pose3d), plus
+    ``wait_for_downstream_pose3d``; returns ([keypoints count, pose3d count], timeout_s)."""
+    count, timeout_s = declare_downstream_wait(node)
+    pose3d = declare(node, "wait_for_downstream_pose3d", -1, "with wait_for_downstream: the matched subscribers "
+                     "the pose3d output needs (a static-camera estimator reads only the keypoints; -1 = "
+                     "wait_for_downstream)", low=-1, high=100)
+    return [count, count if int(pose3d) < 0 else int(pose3d)], timeout_s
+
+
+def subscribe_when_heard(node: Node, publishers, min_subscribers, timeout_s: float,
                          subscribe: Callable[[], None], poll_s: float = 0.05) -> None:
     """Call ``subscribe()`` (which creates the node's input subscriptions) once every publisher in
     ``publishers`` has at least ``min_subscribers`` matched subscriptions, or after ``timeout_s``.
+    ``min_subscribers``: one count for all publishers, or one per publisher (0 = that one is not waited for).
 
     Why: a player that starts when it sees this node's subscriptions cannot see whether the node's own
     outputs are matched yet; DDS matches each writer and reader pair on its own, and samples a reliable
     volatile writer publishes before it has matched a reader are never delivered to that reader. The
     publisher's matched count is the writer's own view, so once it is reached nothing it sends is lost.
     """
-    if min_subscribers <= 0:
+    publishers = tuple(publishers)
+    wanted = ([int(min_subscribers)] * len(publishers) if isinstance(min_subscribers, (int, float))
+              else [int(c) for c in min_subscribers])
+    if len(wanted) != len(publishers):
+        raise ValueError(f"{len(wanted)} subscriber counts for {len(publishers)} publishers")
+    if max(wanted, default=0) <= 0:
         subscribe()
         return
     deadline = time.monotonic() + timeout_s
     state = {"timer": None}
 
     def _poll():
-        heard = all(p.get_subscription_count() >= min_subscribers for p in publishers)
+        heard = all(p.get_subscription_count() >= c for p, c in zip(publishers, wanted))
         if not heard and time.monotonic() < deadline:
             return
         node.destroy_timer(state["timer"])
         if not heard:
-            counts = ", ".join(f"{p.topic_name} {p.get_subscription_count()}" for p in publishers)
+            counts = ", ".join(f"{p.topic_name} {p.get_subscription_count()} of {c}"
+                               for p, c in zip(publishers, wanted))
             node.get_logger().warning(f"downstream not all listening after {timeout_s:g} s (matched subscribers: "
-                                      f"{counts}; wanted {min_subscribers} each): subscribing to inputs anyway")
+                                      f"{counts}): subscribing to inputs anyway")
         subscribe()
 
     state["timer"] = node.create_timer(poll_s, _poll)

@@ -57,11 +57,14 @@ class GraphSpec:
     stop_delay_s: float = 2.0
 
 
-def with_downstream_wait(node: NodeSpec, listeners: int) -> NodeSpec:
+def with_downstream_wait(node: NodeSpec, listeners: int, pose3d_listeners: int | None = None) -> NodeSpec:
     """``node`` (a detector or the odometry) set to subscribe to its inputs only once its per-frame outputs
     have ``listeners`` matched subscribers (`ros_runtime.subscribe_when_heard`): a player or camera that
-    waits for those subscriptions then publishes nothing before the next nodes listen."""
+    waits for those subscriptions then publishes nothing before the next nodes listen. ``pose3d_listeners``:
+    a detector's pose3d output needs that many instead (a static-camera estimator does not read it)."""
     node.params["wait_for_downstream"] = int(listeners)
+    if pose3d_listeners is not None:
+        node.params["wait_for_downstream_pose3d"] = int(pose3d_listeners)
     return node
 
 

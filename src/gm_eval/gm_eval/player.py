@@ -122,6 +122,11 @@ class BagPlayer(Node):
             # subscriptions: once it is visible, the producer is listening too.
             if any(self.count_publishers(t) == 0 for t in self.pace_topics):
                 return False
+            return True
+        unheard = [t for t, p in self.pubs.items() if p.get_subscription_count() == 0]
+        if unheard:  # say so: a topic nobody reads cost the whole wait
+            self.get_logger().warning(f"no subscriber on {', '.join(unheard)} after {self.wait_subs:g} s: "
+                                      "playing anyway")
         return True
 
     def _paced_out(self) -> bool:

@@ -82,6 +82,7 @@ ESTIMATOR_TOPICS = {
 PACE_MAX_AHEAD = 8  # frames the player may run ahead of the odometry
 PACE_MARGIN = 8     # frames beyond one estimator window (+ stride) the player may run ahead of the estimates
 ODOMETRY_QUEUE_DEPTH = 400  # images the odometry may queue (the player never runs further ahead)
+SIMULATED_DETECTOR_MODULE = "gm_detect.simulated_detector_node"
 PLAYER_WAIT_S = 60.0  # the player starts anyway when its subscribers are not up by then (beyond the
 # detector's and odometry's own wait_for_downstream_s, 30 s)
 REPLAY_ESTIMATOR = {"delta_wait_s": 30.0, "flush_idle_s": 5.0}
@@ -170,12 +171,23 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
             raise RunError(f"window_frames + max(stride_frames, cold_focal_wait_frames) = {ahead - PACE_MARGIN} "
                            f"exceeds what gm-run queues ({ODOMETRY_QUEUE_DEPTH - PACE_MARGIN})")
         pace = {"pace_topics": [ESTIMATE_TOPIC] + ([ODOMETRY_TOPIC] if uses_odometry else []), "max_ahead": ahead}
+    played, pace_source = _played_and_pace_source(det, played, uses_odometry)
     player = NodeSpec("gm_player", "gm_eval.player", {
         "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": PLAYER_WAIT_S,
-        "pace_stall_s": PACE_STALL_S, "pace_source": IMAGE_TOPIC, **pace})
+        "pace_stall_s": PACE_STALL_S, "pace_source": pace_source, **pace})
     nodes.append(player)
     with_downstream_wait(odometry, listeners + int(ODOMETRY_TOPIC in pace["pace_topics"]))
     return GraphSpec(nodes, exit_when=["gm_player"], stop_delay_s=3.0)
+
+
+def _played_and_pace_source(det: NodeSpec, played: list[str], odometry: bool) -> tuple[list[str], str]:
+    """The topics the player plays and the per-frame one it paces. The simulated detector reads ground truth,
+    not images: without odometry nothing subscribes to the images, and the player would wait its whole
+    PLAYER_WAIT_S for a subscriber (60 s of a 74-s static run). Then the images are not played, and the
+    ground-truth body (one per frame) paces the player."""
+    if det.module == SIMULATED_DETECTOR_MODULE and not odometry:
+        return [t for t in played if t != IMAGE_TOPIC], GT_BODY_TOPIC
+    return played, IMAGE_TOPIC
 
 
 def _detector(bag: str, detector: str) -> tuple[NodeSpec, list[str]]:
@@ -189,7 +201,7 @@ def _detector(bag: str, detector: str) -> tuple[NodeSpec, list[str]]:
     if detector == "simulated" and GT_BODY_TOPIC not in topics:
         raise RunError(f"{bag}: the simulated detector needs {GT_BODY_TOPIC} (ground truth); use --detector blazepose")
     if detector == "simulated":
-        return (NodeSpec("gm_simulated_detector", "gm_detect.simulated_detector_node", {}),
+        return (NodeSpec("gm_simulated_detector", SIMULATED_DETECTOR_MODULE, {}),
                 [IMAGE_TOPIC, GT_BODY_TOPIC, GT_CAMERA_TOPIC, CAMERA_INFO_TOPIC])
     return (NodeSpec("gm_pose_detector", "gm_detect.pose_detector_node", {"mode": "bag", "compressed_topic": IMAGE_TOPIC}),
             [IMAGE_TOPIC])
@@ -201,6 +213,7 @@ def _build_static_graph(bag: str, out: str, mode: str, detector: str, estimator_
     from gm_estimator.static_camera.streaming import StaticModeConfig
 
     det, played = _detector(bag, detector)
+    played, pace_source = _played_and_pace_source(det, played, odometry=False)
     allowed = MODE_PARAMETERS[mode]
     unknown = sorted(k for k in estimator_params if k not in allowed or k == "mode")
     if unknown:
@@ -225,9 +238,10 @@ def _build_static_graph(bag: str, out: str, mode: str, detector: str, estimator_
     # that far ahead of them, plus a margin for the detector's latency.
     player = NodeSpec("gm_player", "gm_eval.player", {
         "bag": bag, "topics": played, "rate": 0.0, "wait_for_subscribers_s": PLAYER_WAIT_S,
-        "pace_stall_s": PACE_STALL_S, "pace_source": IMAGE_TOPIC,
+        "pace_stall_s": PACE_STALL_S, "pace_source": pace_source,
         "pace_topics": [ESTIMATE_TOPIC], "max_ahead": int(cfg.update_frames) + PACE_MARGIN})
-    return GraphSpec([recorder, with_downstream_wait(det, 2), estimator, player], exit_when=["gm_player"],
+    # keypoints: recorder and estimator; pose3d: the recorder only (static modes read 2D landmarks)
+    return GraphSpec([recorder, with_downstream_wait(det, 2, 1), estimator, player], exit_when=["gm_player"],
                      stop_delay_s=3.0)
 
 
