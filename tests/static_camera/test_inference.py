@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from gm_estimator.static_camera import DEFAULT_WEIGHTS, NoDetectionsError, load_static_camera_regressor, predict
+from gm_estimator.static_camera import (DEFAULT_WEIGHTS, NO_POOL_WEIGHTS, ONLY_FC_WEIGHTS, NoDetectionsError,
+                                       load_static_camera_regressor, predict)
 from gm_estimator.static_camera.data import ClipCycle, synthesize_sequence
 from gm_estimator.static_camera.view import rotation_from_view
 
@@ -39,6 +40,18 @@ def test_shipped_weights_load_and_predict_deterministically(model, held_out):
     assert np.array_equal(a.joints, b.joints) and a.focal_px == b.focal_px
     assert np.allclose(a.T_world_camera[:3, :3], rotation_from_view(a.pitch_deg, a.roll_deg))
     assert np.allclose(a.T_world_camera[:3, 3], [0.0, 0.0, a.camera_height_m])
+
+
+@pytest.mark.parametrize("path,temporal_conv,global_pool", [(ONLY_FC_WEIGHTS, False, False),
+                                                             (NO_POOL_WEIGHTS, True, False)])
+def test_shipped_ablations_are_the_models_table_4_2_names(path, temporal_conv, global_pool, held_out):
+    """Thesis table 4.2: "only FC" on single frames, and the TCNN without global pooling (4.5.4's "only TCNN and
+    fully connected layers"); both load and predict through the same API."""
+    m = load_static_camera_regressor(path)
+    assert (m.config.temporal_conv, m.config.global_pool) == (temporal_conv, global_pool)
+    assert path.stat().st_size < MAX_WEIGHTS_BYTES
+    est = _run(m, held_out[0])
+    assert np.isfinite(est.joints).all() and 5.0 < est.vfov_deg < 160.0
 
 
 def test_fov_on_held_out_motion_within_loose_bound(model, held_out):
