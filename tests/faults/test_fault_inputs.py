@@ -160,23 +160,19 @@ def bag_without_camera_info(tmp_path):
 
 
 def test_a_bag_missing_a_topic_degrades_the_stream_and_nothing_crashes(tmp_path, bag_without_camera_info):
-    from rclpy.qos import qos_profile_sensor_data
-    from sensor_msgs.msg import CompressedImage
-
     det_log, cam_log = tmp_path / "det.log", tmp_path / "cam.log"
     det = start_node("gm_detect.simulated_detector_node", {"diagnostics_period_s": 0.3}, log_path=det_log)
     cam = None
     try:
         with SpinningNode("missing_topic") as sn:
             obs = Observer(sn)
-            # The simulated detector reads ground truth only: the test is the camera's image subscriber (else the
-            # camera waits its whole wait_for_subscribers_s), and the camera starts once the detector hears /gt/body.
-            sn.node.create_subscription(CompressedImage, "/camera/image/compressed", lambda _m: None,
-                                        qos_profile_sensor_data)
+            # The simulated detector reads ground truth only: no node reads the images, so the camera waits only
+            # for the detector's /gt/body (as gm-live sets it up without odometry), not its whole 30 s.
             cam = start_node("gm_eval.camera_sim", {"bag": str(bag_without_camera_info), "ground_truth": True,
                                                     "output": "compressed", "start_delay_s": 0.5,
                                                     "wait_for_subscribers_s": 30.0, "diagnostics_period_s": 0.3,
-                                                    "wait_for_subscriptions": ["/gt/body=1"]},
+                                                    "wait_for_subscriptions": ["/gt/body=1"],
+                                                    "wait_for_image_subscriber": False},
                              log_path=cam_log)
             assert cam.wait(90) == 0, cam_log.read_text()  # played to the end of the bag and stopped cleanly
             assert wait_for(lambda: obs.value("simulated_detector", "degraded.no_camera_info") > 0, 20), \
@@ -190,6 +186,7 @@ def test_a_bag_missing_a_topic_degrades_the_stream_and_nothing_crashes(tmp_path,
         assert stop(det) == 0
     assert "degraded (missing_topic)" in cam_log.read_text() and "/camera/camera_info" in cam_log.read_text()
     assert "camera sim: published 30 frames" in cam_log.read_text()  # every frame of the bag, no crash
+    assert "started_unready" not in cam_log.read_text()  # it did not wait for an image reader there is none of
     assert "degraded (no_camera_info)" in det_log.read_text()
 
 

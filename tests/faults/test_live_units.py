@@ -138,6 +138,11 @@ def test_live_graph_uses_epoch_indices_and_the_live_estimator_settings(tmp_path)
     assert "/gt/body" in nodes["gm_recorder"].params["topics"]
     # the recorder must hear ground truth from the first frame: the sim waits for it and the detector
     assert nodes["gm_camera_sim"].params["wait_for_subscriptions"] == ["/gt/body=2", "/gt/camera_pose=2"]
+    assert nodes["gm_camera_sim"].params["wait_for_image_subscriber"]  # the odometry reads the images
+    no_odometry = {n.name: n for n in build_live_graph(camera_sim="bags/sample", detector="simulated",
+                                                       use_odometry=False).nodes}
+    assert "gm_odometry" not in no_odometry  # nothing reads the images: the sim must not wait for a reader
+    assert no_odometry["gm_camera_sim"].params["wait_for_image_subscriber"] is False
     unrecorded = {n.name: n for n in build_live_graph(camera_sim="bags/sample", detector="simulated").nodes}
     assert unrecorded["gm_camera_sim"].params["wait_for_subscriptions"] == ["/gt/body=1", "/gt/camera_pose=1"]
     # gm-graph can run what gm-live builds, with the same overrides

@@ -172,6 +172,9 @@ class CameraSim(Node):
         self.wait_subs = declare(self, "wait_for_subscribers_s", 0.0, "Then wait up to this long for an image "
                                  "subscriber (and the wait_for_publishers), s (0 = a camera does not wait).",
                                  low=0.0, high=600.0)
+        self.wait_image = declare(self, "wait_for_image_subscriber", True, "With wait_for_subscribers_s: wait for "
+                                  "an image subscriber (false where no node reads the images, e.g. the simulated "
+                                  "detector without odometry: the wait would always run out).")
         self.wait_pubs = list(declare(self, "wait_for_publishers", [], "Topics that must have a publisher before "
                                       "the first frame (e.g. /estimator/global: the graph is up), within "
                                       "wait_for_subscribers_s."))
@@ -259,7 +262,7 @@ class CameraSim(Node):
         t1 = time.monotonic()
 
         def ready():
-            return (self.pub_image.get_subscription_count() > 0
+            return ((not self.wait_image or self.pub_image.get_subscription_count() > 0)
                     and all(self.count_publishers(t) > 0 for t in self.wait_pubs)
                     and all(self.count_subscribers(t) >= n for t, n in self.wait_subscribed.items()
                             if t in self.pubs))

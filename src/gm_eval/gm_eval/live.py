@@ -122,6 +122,8 @@ def build_live_graph(*, image_topic: str = "/camera/image_raw", compressed: bool
                "wait_for_publishers": [ESTIMATE_TOPIC],
                # ground truth is volatile: the recorder must hear it from the first frame, as the detector does
                "wait_for_subscriptions": ground_truth_listeners(detector, record),
+               # the simulated detector reads ground truth: without odometry no node reads the images
+               "wait_for_image_subscriber": detector != "simulated" or use_odometry,
                **(sim_params or {})}
         if camera_info_topic:
             sim["camera_info_topic"] = camera_info_topic
