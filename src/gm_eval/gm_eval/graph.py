@@ -57,6 +57,13 @@ class GraphSpec:
     stop_delay_s: float = 2.0
 
 
+def images_are_read(simulated_detector: bool, odometry: bool) -> bool:
+    """Whether a node of a gm-run / gm-live graph reads the camera images. The simulated detector reads ground
+    truth instead, so with it only the odometry does; a player or camera sim must not wait for an image reader
+    then (the wait would always run out)."""
+    return odometry or not simulated_detector
+
+
 def with_downstream_wait(node: NodeSpec, listeners: int, pose3d_listeners: int | None = None) -> NodeSpec:
     """``node`` (a detector or the odometry) set to subscribe to its inputs only once its per-frame outputs
     have ``listeners`` matched subscribers (`ros_runtime.subscribe_when_heard`): a player or camera that

@@ -38,7 +38,8 @@ import numpy as np
 import yaml
 
 from gm_estimator.stamps import ns_from_stamp
-from gm_eval.graph import GraphError, GraphRunner, GraphSpec, NodeSpec, load_graph, with_downstream_wait
+from gm_eval.graph import (GraphError, GraphRunner, GraphSpec, NodeSpec, images_are_read, load_graph,
+                           with_downstream_wait)
 
 DETECTORS = ("blazepose", "simulated")
 ESTIMATE_TOPIC = "/estimator/global"
@@ -122,8 +123,7 @@ def build_live_graph(*, image_topic: str = "/camera/image_raw", compressed: bool
                "wait_for_publishers": [ESTIMATE_TOPIC],
                # ground truth is volatile: the recorder must hear it from the first frame, as the detector does
                "wait_for_subscriptions": ground_truth_listeners(detector, record),
-               # the simulated detector reads ground truth: without odometry no node reads the images
-               "wait_for_image_subscriber": detector != "simulated" or use_odometry,
+               "wait_for_image_subscriber": images_are_read(detector == "simulated", use_odometry),
                **(sim_params or {})}
         if camera_info_topic:
             sim["camera_info_topic"] = camera_info_topic

@@ -54,7 +54,7 @@ import numpy as np
 import yaml
 
 from gm_detect.bag import BagError, BagReader
-from gm_eval.graph import GraphRunner, GraphSpec, NodeSpec, with_downstream_wait
+from gm_eval.graph import GraphRunner, GraphSpec, NodeSpec, images_are_read, with_downstream_wait
 from gm_estimator.estimator.config import VARIANTS as ESTIMATOR_VARIANTS
 from gm_estimator.geometry import quat_to_matrix
 
@@ -181,11 +181,10 @@ def build_graph(bag: str, out: str, variant: str, detector: str, estimator_param
 
 
 def _played_and_pace_source(det: NodeSpec, played: list[str], odometry: bool) -> tuple[list[str], str]:
-    """The topics the player plays and the per-frame one it paces. The simulated detector reads ground truth,
-    not images: without odometry nothing subscribes to the images, and the player would wait its whole
-    PLAYER_WAIT_S for a subscriber (60 s of a 74-s static run). Then the images are not played, and the
-    ground-truth body (one per frame) paces the player."""
-    if det.module == SIMULATED_DETECTOR_MODULE and not odometry:
+    """The topics the player plays and the per-frame one it paces. Where no node reads the images
+    (`images_are_read`), the player would wait its whole PLAYER_WAIT_S for an image subscriber (60 s of a 74-s
+    static run): then they are not played, and the ground-truth body (one per frame) paces the player."""
+    if not images_are_read(det.module == SIMULATED_DETECTOR_MODULE, odometry):
         return [t for t in played if t != IMAGE_TOPIC], GT_BODY_TOPIC
     return played, IMAGE_TOPIC
 
