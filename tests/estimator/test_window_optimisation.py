@@ -81,6 +81,19 @@ def test_every_pass_decays_its_learning_rates_and_the_next_pass_starts_from_the_
     assert state.iterations == 5
 
 
+def test_adam_beta2_sets_the_second_moment_decay_and_a_faster_one_fits_further_in_the_same_steps(model, scene):
+    """At torch's 0.999 the step size of a short pass stays set by the large gradients of its first steps; at 0.9 it
+    follows the current ones, so the same 60 steps end lower (2.65 against 2.84 on this window when written)."""
+    ends = {}
+    for beta2 in (0.999, 0.9):
+        opt, state, odo, _ = _window(model, scene, adam_beta2=beta2)
+        ends[beta2] = opt.optimise(state, 60, odo).losses["total"]
+        assert all(g["betas"] == (0.9, beta2) for g in state.optimizer.param_groups)
+    assert ends[0.9] < 0.97 * ends[0.999], ends
+    with pytest.raises(ValueError, match="adam_beta2"):
+        EstimatorConfig(adam_beta2=1.0)
+
+
 def test_gradients_reach_latents_camera_and_focal(model, scene):
     opt, state, odo, _ = _window(model, scene, variant="complete")
     total, terms, *_ = opt._evaluate(state, odo, 1.0)

@@ -61,6 +61,9 @@ class EstimatorConfig:
     focal_lr: float = 0.01
     lr_decay_fraction: float = 0.0  # 0.5 (to 0.1) at 120/40, dev d1-d10: subject 69.8 -> 73.5 mm, MPJPE 34.5 -> 38.0
     lr_final_factor: float = 0.1
+    # Adam's second-moment decay. At 0.999 (torch's default) the step size of a 240-step pass stays set by the large
+    # gradients of its first steps (a time constant of 1000 steps); docs/ESTIMATOR_LOG.md, thirty-second session
+    adam_beta2: float = 0.999
     # loss weights (eq. 5.19 plus the prior and regularisers)
     w_rep: float = 1.0
     # 40 -> 100 (eleventh session): MPJPE dev d1-d10 38.1 -> 35.4 mm, held out h1-h10 40.4 -> 36.5 (subject 76.5 -> 74.3);
@@ -228,6 +231,8 @@ class EstimatorConfig:
             raise ValueError(f"lr_decay_fraction must be in [0, 1], got {self.lr_decay_fraction}")
         if not 0.0 < self.lr_final_factor <= 1.0:
             raise ValueError(f"lr_final_factor must be in (0, 1], got {self.lr_final_factor}")
+        if not 0.0 < self.adam_beta2 < 1.0:
+            raise ValueError(f"adam_beta2 must be in (0, 1), got {self.adam_beta2}")
         if self.stance_rule not in STANCE_RULE_CHOICES:
             raise ValueError(f"stance_rule {self.stance_rule!r}: one of {', '.join(STANCE_RULE_CHOICES)}")
 
@@ -290,6 +295,8 @@ DESCRIPTIONS: dict[str, str] = {
                          "fall along a cosine to lr_final_factor times their value (0 = constant rates)",
     "lr_final_factor": "learning rates at the end of a pass, as a multiple of lr, camera_lr and focal_lr "
                        "(with lr_decay_fraction > 0)",
+    "adam_beta2": "decay of Adam's running mean of squared gradients (its second moment): lower values let the "
+                  "step size follow the current gradients instead of the first steps' larger ones",
     "w_rep": "weight of L_rep, robust reprojection (eq. 5.15)",
     "w_pose": "weight of L_P, local 3D pose (eq. 5.17, joint form), per m^2",
     "w_lifted_depth": "weight of the mid-hip's depth against the depth at which the detector's local 3D pose "

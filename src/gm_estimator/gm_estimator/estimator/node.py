@@ -71,6 +71,7 @@ _RANGES = {  # (low, high) for numeric parameters
     "lost_guess_m": (0.0, 100.0), "extend_tolerance": (0.0, 1.0), "extend_max_factor": (1.0, 100.0),
     "observed_contact_margin_mps": (0.0, 10.0),
     "max_refinements": (0, 100), "lr_decay_fraction": (0.0, 1.0), "lr_final_factor": (1e-3, 1.0),
+    "adam_beta2": (0.5, 0.9999),
     "cold_focal_wait_frames": (0, 600),
     "odometry_timeout_s": (0.0, 600.0),
     "ground_memory_s": (0.1, 3600.0), "ground_plane_robust": (1e-3, 1.0), "ground_memory_robust_m": (0.001, 1.0),

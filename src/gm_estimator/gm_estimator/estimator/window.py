@@ -35,6 +35,8 @@ LOG_UNIT_FOCAL_RANGE = (math.log(0.15), math.log(5.0))
 
 MIN_FOCAL_PRIOR_REL_STD = 0.01
 """Floor of the odometry focal prior's relative std: never trust the self-calibration beyond 1 %."""
+ADAM_BETA1 = 0.9
+"""Adam's first-moment decay (torch's default); the second moment's is ``EstimatorConfig.adam_beta2``."""
 ROBUST_START_FACTOR = 4.0
 """The reprojection kernel starts this many times wider than ``robust_scale`` and narrows over the
 first pass (graduated non-convexity)."""
@@ -395,7 +397,7 @@ class WindowOptimizer:
                 groups.append({"params": [s.log_f], "lr": cfg.focal_lr})
             for g in groups:
                 g["base_lr"] = g["lr"]
-            s.optimizer = torch.optim.Adam(groups)
+            s.optimizer = torch.optim.Adam(groups, betas=(ADAM_BETA1, cfg.adam_beta2))
         return s.optimizer
 
     # ------------------------------------------------------------------ objective
