@@ -118,12 +118,13 @@ def features_to_world(features: torch.Tensor, initial: ego.InitialState, beta: O
     B = features.shape[0]
     st = ego.from_features(features[:, 1:], fps=fps, fixed_ground=fixed_ground)
     root_rot, root_trans, _ = ego.deegocentrize(initial, st)
-    loc = ego.from_features(features, fps=fps).local_rot  # (B, T+1, 23, 3, 3)
-    if initial.local_rot is not None:
+    if initial.local_rot is not None:  # frames 1..T are the decoded ones, already unpacked in st (the estimator's case)
         il = initial.local_rot
-        if il.shape[-3] == loc.shape[-3] + 1:  # (B, 24, 3, 3) Motion convention: drop the root entry
+        if il.shape[-3] == st.local_rot.shape[-3] + 1:  # (B, 24, 3, 3) Motion convention: drop the root entry
             il = il[..., 1:, :, :]
-        loc = torch.cat([il[:, None].to(loc), loc[:, 1:]], 1)
+        loc = torch.cat([il[:, None].to(st.local_rot), st.local_rot], 1)
+    else:
+        loc = ego.from_features(features, fps=fps).local_rot  # (B, T+1, 23, 3, 3)
     local_rot = torch.cat([root_rot[:, :, None], loc], 2)
     sk = skeleton or default_skeleton(features.device, features.dtype)
     if beta is None:
