@@ -487,3 +487,25 @@ def test_root_smoothness_vertical_factor_leaves_vertical_shake_out():
     j[1::2, 0, 2] += 0.005  # vertical shake only
     assert float(root_smoothness_loss(j, vertical_factor=0.0)) == 0.0
     assert float(root_smoothness_loss(j, vertical_factor=0.5)) == pytest.approx(0.5 * float(root_smoothness_loss(j)))
+
+
+def test_robust_vertical_smoothness_bounds_a_landing_and_keeps_jitter_at_its_quadratic_cost():
+    """root_smooth_vertical_robust_m: a step down's landing (one 20 mm/frame^2 kink) costs at most s^2, while a 1 mm
+    shake costs nearly what the quadratic term charges, and the horizontal part is untouched."""
+    from gm_estimator.estimator.losses import root_smoothness_loss
+
+    s = 0.005
+    landing = torch.zeros(20, 24, 3)
+    landing[10:, 0, 2] = -0.02 * torch.arange(1, 11, dtype=torch.float32)  # falls at 2 cm/frame from frame 10 on
+    per_frame = 18  # second differences over 20 frames
+    assert float(root_smoothness_loss(landing)) == pytest.approx(0.02 ** 2 / per_frame, rel=1e-4)
+    assert float(root_smoothness_loss(landing, vertical_robust_m=s)) < s ** 2 / per_frame
+    shake = torch.zeros(20, 24, 3)
+    shake[1::2, 0, 2] += 0.0005
+    quad, robust = float(root_smoothness_loss(shake)), float(root_smoothness_loss(shake, vertical_robust_m=s))
+    assert 0.9 * quad < robust <= quad
+    sideways = torch.zeros(20, 24, 3)
+    sideways[10:, 0, 0] = 0.02 * torch.arange(1, 11, dtype=torch.float32)
+    assert float(root_smoothness_loss(sideways, vertical_robust_m=s)) == float(root_smoothness_loss(sideways))
+    with pytest.raises(ValueError, match="root_smooth_vertical_robust_m"):
+        EstimatorConfig(root_smooth_vertical_robust_m=-1.0)

@@ -93,6 +93,7 @@ class EstimatorConfig:
     # walks (their pelvis bob); 3000 leaves the estimate's high-frequency motion just under the truth's
     w_root_smooth: float = 3000.0
     root_smooth_vertical_factor: float = 1.0
+    root_smooth_vertical_robust_m: float = 0.0
     w_overlap: float = 10.0
     w_overlap_orientation: float = 0.0
     w_focal_prior: float = 0.05
@@ -223,6 +224,9 @@ class EstimatorConfig:
         if self.ground_memory_kernel not in GROUND_MEMORY_KERNEL_CHOICES:
             raise ValueError(f"ground_memory_kernel {self.ground_memory_kernel!r}: one of "
                              f"{', '.join(GROUND_MEMORY_KERNEL_CHOICES)}")
+        if self.root_smooth_vertical_robust_m < 0:
+            raise ValueError(f"root_smooth_vertical_robust_m must be >= 0 (0 = quadratic), got "
+                             f"{self.root_smooth_vertical_robust_m}")
         if not 0.0 <= self.root_smooth_vertical_factor <= 1.0:
             raise ValueError(f"root_smooth_vertical_factor must be in [0, 1], got {self.root_smooth_vertical_factor}")
         if not 0.0 <= self.rotation_only_min_fraction <= 1.0:
@@ -314,6 +318,9 @@ DESCRIPTIONS: dict[str, str] = {
     "w_camera_smooth": "weight of the camera acceleration penalty",
     "w_root_smooth": "weight of the pelvis' acceleration in the world, per (m/frame^2)^2: the subject's "
                      "centre of mass moves smoothly, where a root fitted to noisy keypoints jitters (0 = off)",
+    "root_smooth_vertical_robust_m": "Geman-McClure scale of the pelvis' vertical acceleration in the smoothness term, "
+                                     "m/frame^2: jitter below it is smoothed as before, a real step's landing costs "
+                                     "at most its square (0 = quadratic)",
     "root_smooth_vertical_factor": "share of w_root_smooth on the pelvis' vertical acceleration (0-1; 0 leaves "
                                    "steps up and down to the prior)",
     "w_upright": "weight of the mean verticality of a body axis (upright_axis; fixes the world tilt gauge)",

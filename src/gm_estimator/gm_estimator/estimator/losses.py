@@ -250,14 +250,23 @@ def camera_smoothness_loss(R_wc: torch.Tensor, centre: torch.Tensor) -> torch.Te
     return acc.square().sum(-1).mean() + racc.square().sum((-1, -2)).mean()
 
 
-def root_smoothness_loss(joints: torch.Tensor, vertical_factor: float = 1.0) -> torch.Tensor:
+def root_smoothness_loss(joints: torch.Tensor, vertical_factor: float = 1.0,
+                         vertical_robust_m: float = 0.0) -> torch.Tensor:
     """The subject's centre of mass moves smoothly: mean squared second difference of the pelvis
     (joint 0) over the window, (m/frame^2)^2, its vertical part weighted by ``vertical_factor``.
-    joints (T, 24, 3) metres, world frame, z up."""
+
+    vertical_robust_m > 0 (m/frame^2) puts the vertical part through a Geman-McClure kernel of that scale,
+    a^2 s^2 / (a^2 + s^2): jitter well below s costs as before, while the few large accelerations of a real step
+    down or up (11-18 mm/frame^2 at the landings of the mocap obstacle walks, under 3 mm/frame^2 for the median
+    frame) cost at most s^2 each. joints (T, 24, 3) metres, world frame, z up."""
     if joints.shape[0] < 3:
         return joints.new_zeros(())
     acc = second_difference(joints[:, 0]).square()
-    return (acc[:, 0] + acc[:, 1] + float(vertical_factor) * acc[:, 2]).mean()
+    vertical = acc[:, 2]
+    if vertical_robust_m > 0:
+        s2 = float(vertical_robust_m) ** 2
+        vertical = vertical * s2 / (vertical + s2)
+    return (acc[:, 0] + acc[:, 1] + float(vertical_factor) * vertical).mean()
 
 
 def odometry_bias_loss(R_wc: torch.Tensor, centre: torch.Tensor, odo_R: torch.Tensor, odo_t: torch.Tensor,

@@ -432,7 +432,8 @@ class WindowOptimizer:
         terms["skate"] = L.contact_skate_loss(j, skate_contact)
         terms["camera_smooth"] = L.camera_smoothness_loss(R_wc, s.centre)
         if cfg.w_root_smooth > 0:
-            terms["root_smooth"] = L.root_smoothness_loss(j, cfg.root_smooth_vertical_factor)
+            terms["root_smooth"] = L.root_smoothness_loss(j, cfg.root_smooth_vertical_factor,
+                                                            cfg.root_smooth_vertical_robust_m)
         terms["overlap"] = L.overlap_loss(j, s.centre, s.prev_joints, s.prev_centre)
         terms["upright"] = L.upright_loss(j, cfg.upright_axis, cfg.upright_lean_deg)
         if cfg.w_overlap_orientation > 0 and not cfg.fixed_camera:
