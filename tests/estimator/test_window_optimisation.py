@@ -509,3 +509,27 @@ def test_robust_vertical_smoothness_bounds_a_landing_and_keeps_jitter_at_its_qua
     assert float(root_smoothness_loss(sideways, vertical_robust_m=s)) == float(root_smoothness_loss(sideways))
     with pytest.raises(ValueError, match="root_smooth_vertical_robust_m"):
         EstimatorConfig(root_smooth_vertical_robust_m=-1.0)
+
+
+def test_upright_warm_factor_scales_the_upright_term_in_warm_windows_only(model):
+    """upright_warm_factor: a warm window's kept frames hold the tilt gauge, so its upright prior can be weaker; a
+    cold window (no previous window) keeps the full weight."""
+    frames, deltas, _ = walk_scene(40)
+    obs_a = WindowObservations.stack(frames[:30])
+    obs_b = WindowObservations.stack(frames[20:40])
+    totals = {}
+    for factor in (1.0, 0.0):
+        cfg = EstimatorConfig.for_variant("cvae_ransac", window_frames=30, stride_frames=20, upright_warm_factor=factor)
+        opt = WindowOptimizer(model, cfg)
+        cold = opt.initialise(obs_a, WindowOdometry.from_deltas(obs_a.frame_indices, deltas))
+        first = opt.optimise(cold, 3, WindowOdometry.from_deltas(obs_a.frame_indices, deltas))
+        warm = opt.initialise(obs_b, WindowOdometry.from_deltas(obs_b.frame_indices, deltas), prev=first,
+                              prev_offset=20)
+        with torch.no_grad():
+            for name, st in (("cold", cold), ("warm", warm)):
+                total, terms, *_ = opt._evaluate(st, None, 0.0)
+                totals[name, factor] = (float(total), float(terms["upright"]))
+    assert totals["cold", 1.0] == totals["cold", 0.0]
+    (full, up), (none, up0) = totals["warm", 1.0], totals["warm", 0.0]
+    assert up == pytest.approx(up0) and up > 0
+    assert full - none == pytest.approx(EstimatorConfig().w_upright * up, rel=1e-3)

@@ -98,6 +98,7 @@ class EstimatorConfig:
     w_overlap_orientation: float = 0.0
     w_focal_prior: float = 0.05
     w_upright: float = 100.0
+    upright_warm_factor: float = 1.0
     # trunk, 0 -> ankles_neck, 2.5 (twenty-fifth session; 2.5 is near the 2.3 deg mean lean of that line over the
     # windows of both development sets): people lean their trunk by -3 to +10 deg, and the term made the estimate's
     # trunk vertical, the pose and the camera pitch taking the difference. Subject flat / obstacle mm (MPJPE):
@@ -224,6 +225,8 @@ class EstimatorConfig:
         if self.ground_memory_kernel not in GROUND_MEMORY_KERNEL_CHOICES:
             raise ValueError(f"ground_memory_kernel {self.ground_memory_kernel!r}: one of "
                              f"{', '.join(GROUND_MEMORY_KERNEL_CHOICES)}")
+        if not 0.0 <= self.upright_warm_factor <= 1.0:
+            raise ValueError(f"upright_warm_factor must be in [0, 1], got {self.upright_warm_factor}")
         if self.root_smooth_vertical_robust_m < 0:
             raise ValueError(f"root_smooth_vertical_robust_m must be >= 0 (0 = quadratic), got "
                              f"{self.root_smooth_vertical_robust_m}")
@@ -323,6 +326,9 @@ DESCRIPTIONS: dict[str, str] = {
                                      "at most its square (0 = quadratic)",
     "root_smooth_vertical_factor": "share of w_root_smooth on the pelvis' vertical acceleration (0-1; 0 leaves "
                                    "steps up and down to the prior)",
+    "upright_warm_factor": "share of w_upright in a warm window, whose kept frames already hold the tilt gauge "
+                           "(0-1; 1 = the same weight in every window): a walker who really leans, e.g. stepping "
+                           "onto an obstacle, is then not stood upright by turning the camera",
     "w_upright": "weight of the mean verticality of a body axis (upright_axis; fixes the world tilt gauge)",
     "upright_axis": "the body axis w_upright holds upright on average over a window: trunk (pelvis -> neck) or "
                     "ankles_neck (the ankles' midpoint -> neck)",

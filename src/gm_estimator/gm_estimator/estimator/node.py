@@ -76,7 +76,7 @@ _RANGES = {  # (low, high) for numeric parameters
     "odometry_timeout_s": (0.0, 600.0),
     "ground_memory_s": (0.1, 3600.0), "ground_plane_robust": (1e-3, 1.0), "ground_memory_robust_m": (0.001, 1.0),
     "ground_memory_start_iteration": (0, 10000), "root_smooth_vertical_factor": (0.0, 1.0),
-    "root_smooth_vertical_robust_m": (0.0, 1.0),
+    "root_smooth_vertical_robust_m": (0.0, 1.0), "upright_warm_factor": (0.0, 1.0),
     "shape_bound": (0.0, 100.0), "lifted_depth_robust": (1e-3, 10.0),
 }
 QUEUE_DEPTH = 200

@@ -449,9 +449,12 @@ class WindowOptimizer:
                 s.ground_target = L.assign_ground_levels(j, s.ground_levels, MERGE_FACTOR * cfg.ground_memory_robust_m)
             terms["ground_memory"] = L.ground_memory_loss(j, contact, *s.ground_target, cfg.ground_memory_robust_m,
                                                           cfg.ground_memory_kernel, cfg.ground_memory_moves)
+        # A warm window's kept frames already fix the tilt gauge (their joints and camera centres, through the
+        # overlap term and the images); the upright prior is then only needed at the cold window's full weight.
+        w_upright = cfg.w_upright if s.prev_joints is None else cfg.w_upright * cfg.upright_warm_factor
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "lifted_depth": cfg.w_lifted_depth, "shape": cfg.w_shape,
              "prior": cfg.w_prior, "skate": cfg.w_skate,
-             "camera_smooth": cfg.w_camera_smooth, "root_smooth": cfg.w_root_smooth, "upright": cfg.w_upright, "overlap": cfg.w_overlap,
+             "camera_smooth": cfg.w_camera_smooth, "root_smooth": cfg.w_root_smooth, "upright": w_upright, "overlap": cfg.w_overlap,
              "overlap_orientation": cfg.w_overlap_orientation, "step_plane": cfg.w_step_plane,
              "support": cfg.w_support, "ground_memory": cfg.w_ground_memory}
         if cfg.w_camera_level > 0 and not cfg.fixed_camera:
