@@ -449,8 +449,9 @@ class WindowOptimizer:
                 s.ground_target = L.assign_ground_levels(j, s.ground_levels, MERGE_FACTOR * cfg.ground_memory_robust_m)
             terms["ground_memory"] = L.ground_memory_loss(j, contact, *s.ground_target, cfg.ground_memory_robust_m,
                                                           cfg.ground_memory_kernel, cfg.ground_memory_moves)
-        # A warm window's kept frames already fix the tilt gauge (their joints and camera centres, through the
-        # overlap term and the images); the upright prior is then only needed at the cold window's full weight.
+        # A warm window's kept frames also hold the tilt gauge (their joints and camera centres, through the overlap
+        # term and the images), so its upright prior may be weaker (upright_warm_factor < 1; tried and not taken,
+        # docs/ESTIMATOR_LOG.md, thirty-second session).
         w_upright = cfg.w_upright if s.prev_joints is None else cfg.w_upright * cfg.upright_warm_factor
         w = {"rep": cfg.w_rep, "pose": cfg.w_pose, "lifted_depth": cfg.w_lifted_depth, "shape": cfg.w_shape,
              "prior": cfg.w_prior, "skate": cfg.w_skate,
